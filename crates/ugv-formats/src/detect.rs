@@ -1,0 +1,211 @@
+//! Format detection by magic bytes (never by file extension) and the one `open` entry point.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::reader::LogReader;
+use crate::types::Format;
+use crate::util::hex_prefix;
+
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+const LFS_MAGIC: &[u8] = b"version https://git-lfs";
+
+/// What a path holds, decided from its first bytes (or, for a directory, its contents).
+pub fn detect(path: &Path) -> Result<Format> {
+    if path.is_dir() {
+        return detect_dir(path);
+    }
+    if path.file_name().is_some_and(|n| n == "metadata.yaml") {
+        return path
+            .parent()
+            .map(detect_dir)
+            .unwrap_or_else(|| unknown(path, b""));
+    }
+    let head = read_head(path, 32)?;
+    if head.starts_with(crate::ros1bag::MAGIC) {
+        return Ok(Format::Ros1Bag);
+    }
+    if head.starts_with(MCAP_MAGIC) {
+        // A bare MCAP next to a metadata.yaml is a rosbag2 part; on its own a plain MCAP.
+        let sibling = path.parent().map(|p| p.join("metadata.yaml"));
+        return Ok(match sibling {
+            Some(m) if m.is_file() => Format::Rosbag2Mcap,
+            _ => Format::Mcap,
+        });
+    }
+    if head.starts_with(SQLITE_MAGIC) {
+        return Ok(Format::Rosbag2Sqlite3);
+    }
+    if head.len() >= 4 {
+        let m = [head[0], head[1], head[2], head[3]];
+        match m {
+            [0xd4, 0xc3, 0xb2, 0xa1]
+            | [0xa1, 0xb2, 0xc3, 0xd4]
+            | [0x4d, 0x3c, 0xb2, 0xa1]
+            | [0xa1, 0xb2, 0x3c, 0x4d] => return Ok(Format::Pcap),
+            [0x0a, 0x0d, 0x0d, 0x0a] => return Ok(Format::Pcapng),
+            _ => {}
+        }
+    }
+    if head.starts_with(LFS_MAGIC) {
+        return Err(Error::LfsPointer {
+            path: path.to_path_buf(),
+        });
+    }
+    unknown(path, &head)
+}
+
+fn unknown(path: &Path, head: &[u8]) -> Result<Format> {
+    Err(Error::UnknownFormat {
+        path: path.to_path_buf(),
+        magic: if head.is_empty() {
+            "none: empty file".into()
+        } else {
+            hex_prefix(head, 8)
+        },
+    })
+}
+
+fn read_head(path: &Path, n: usize) -> Result<Vec<u8>> {
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut head = Vec::with_capacity(n);
+    f.by_ref()
+        .take(n as u64)
+        .read_to_end(&mut head)
+        .map_err(|e| Error::io(path, e))?;
+    Ok(head)
+}
+
+/// A rosbag2 directory: storage from metadata.yaml, else from the files' magic bytes.
+fn detect_dir(dir: &Path) -> Result<Format> {
+    let meta = dir.join("metadata.yaml");
+    if meta.is_file() {
+        let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
+        if text.starts_with("version https://git-lfs") {
+            return Err(Error::LfsPointer { path: meta });
+        }
+        if let Some(line) = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("storage_identifier:"))
+        {
+            let id = line
+                .split(':')
+                .nth(1)
+                .unwrap_or("")
+                .trim()
+                .trim_matches(['\'', '"']);
+            return match id {
+                "sqlite3" => Ok(Format::Rosbag2Sqlite3),
+                "mcap" => Ok(Format::Rosbag2Mcap),
+                other => Err(Error::Metadata {
+                    path: meta,
+                    detail: format!(
+                        "storage_identifier `{other}` is not supported (expected sqlite3 or mcap)"
+                    ),
+                }),
+            };
+        }
+    }
+    for f in storage_files(dir)? {
+        match detect(&f) {
+            Ok(Format::Rosbag2Sqlite3) => return Ok(Format::Rosbag2Sqlite3),
+            Ok(Format::Mcap | Format::Rosbag2Mcap) => return Ok(Format::Rosbag2Mcap),
+            _ => {}
+        }
+    }
+    Err(Error::UnknownFormat {
+        path: dir.to_path_buf(),
+        magic: "directory without metadata.yaml, .db3 or .mcap files".into(),
+    })
+}
+
+/// The files of a directory in natural order (`x_2` before `x_10`).
+pub(crate) fn storage_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "db3" || x == "mcap"))
+        .collect();
+    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    Ok(files)
+}
+
+fn natural_key(p: &Path) -> (String, u64, String) {
+    let stem = p
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let digits: String = stem
+        .chars()
+        .rev()
+        .take_while(|c| c.is_ascii_digit())
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    let prefix = stem[..stem.len() - digits.len()].to_string();
+    (prefix, digits.parse().unwrap_or(0), stem)
+}
+
+/// Opens any supported log: a file, a rosbag2 directory, or its metadata.yaml.
+pub fn open(path: &Path) -> Result<Box<dyn LogReader>> {
+    Ok(match detect(path)? {
+        Format::Ros1Bag => Box::new(crate::ros1bag::Ros1Bag::open(path)?),
+        Format::Pcap | Format::Pcapng => Box::new(crate::pcap::PcapFile::open(path)?),
+        Format::Mcap => Box::new(crate::mcapfile::McapFile::open(path)?),
+        // OPEN-WIRING: rosbag2 is plugged in when it lands.
+        other => {
+            return Err(Error::UnknownFormat {
+                path: path.to_path_buf(),
+                magic: format!("{} reader not wired yet", other.name()),
+            })
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order() {
+        let mut v = vec![
+            PathBuf::from("b_10.mcap"),
+            PathBuf::from("b_2.mcap"),
+            PathBuf::from("b_0.mcap"),
+        ];
+        v.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+        assert_eq!(
+            v,
+            vec![
+                PathBuf::from("b_0.mcap"),
+                PathBuf::from("b_2.mcap"),
+                PathBuf::from("b_10.mcap")
+            ]
+        );
+    }
+
+    #[test]
+    fn lfs_pointer_is_named() {
+        let p = std::env::temp_dir().join(format!("ugv-lfs-{}.bag", std::process::id()));
+        std::fs::write(
+            &p,
+            "version https://git-lfs.github.com/spec/v1\noid sha256:abc\nsize 12\n",
+        )
+        .unwrap();
+        let e = detect(&p).unwrap_err().to_string();
+        std::fs::remove_file(&p).ok();
+        assert!(e.contains("Git LFS pointer"), "{e}");
+    }
+
+    #[test]
+    fn unknown_names_the_bytes() {
+        let p = std::env::temp_dir().join(format!("ugv-unknown-{}.bag", std::process::id()));
+        std::fs::write(&p, [0xffu8, 0xee, 1, 2]).unwrap();
+        let e = detect(&p).unwrap_err().to_string();
+        std::fs::remove_file(&p).ok();
+        assert!(e.contains("ff ee 01 02"), "{e}");
+    }
+}

@@ -1,0 +1,34 @@
+//! The one interface every log format implements.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use crate::error::Result;
+use crate::types::{Connection, Filter, Format, Message, ReadReport, Summary};
+
+/// Receives each message; `Break` stops the read early (not an error).
+pub type Sink<'s> = dyn FnMut(Message<'_>) -> ControlFlow<()> + 's;
+
+/// A robot log opened for reading. Formats are plug-ins behind this trait.
+///
+/// Messages are delivered in file order (chunk by chunk), which for every recorder we know
+/// is also receive order within a topic; callers that need a global time order sort.
+pub trait LogReader {
+    /// The detected container format.
+    fn format(&self) -> Format;
+    /// The files this log consists of (one, or several for split rosbag2).
+    fn paths(&self) -> &[PathBuf];
+    /// Every connection (topic) of the log, ids dense from 0.
+    fn connections(&self) -> &[Connection];
+    /// Per-topic counts and times: from the index/summary when the file has one (fast),
+    /// otherwise by scanning every record.
+    fn summary(&mut self) -> Result<Summary>;
+    /// Streams every message passing `filter` to `sink`. Damage after intact data is not an
+    /// error: it is listed in the report, and everything before it was delivered.
+    fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport>;
+}
+
+/// Path of the first file, for messages.
+pub(crate) fn first_path(paths: &[PathBuf]) -> &Path {
+    paths.first().map(|p| p.as_path()).unwrap_or(Path::new(""))
+}

@@ -1,0 +1,51 @@
+//! Small byte-reading helpers shared by the parsers.
+
+/// Reads a little-endian u32 at `pos`, or `None` past the end.
+pub(crate) fn le_u32(b: &[u8], pos: usize) -> Option<u32> {
+    b.get(pos..pos.checked_add(4)?)
+        .map(|s| u32::from_le_bytes(s.try_into().unwrap()))
+}
+
+/// Reads a little-endian u64 at `pos`, or `None` past the end.
+pub(crate) fn le_u64(b: &[u8], pos: usize) -> Option<u64> {
+    b.get(pos..pos.checked_add(8)?)
+        .map(|s| u64::from_le_bytes(s.try_into().unwrap()))
+}
+
+/// Hex of the first bytes, for "unknown format" messages.
+pub(crate) fn hex_prefix(b: &[u8], n: usize) -> String {
+    b.iter()
+        .take(n)
+        .map(|x| format!("{x:02x}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Memory-maps a file read-only (an empty file maps to an empty slice).
+pub(crate) fn map_file(path: &std::path::Path) -> crate::Result<Mapped> {
+    let f = std::fs::File::open(path).map_err(|e| crate::Error::io(path, e))?;
+    let len = f.metadata().map_err(|e| crate::Error::io(path, e))?.len();
+    if len == 0 {
+        return Ok(Mapped::Empty);
+    }
+    // SAFETY: logs are opened read-only; a concurrent writer truncating the file could fault,
+    // which is the same contract every mmap-based log reader (mcap, rosbag) has.
+    let m = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| crate::Error::io(path, e))?;
+    Ok(Mapped::Map(m))
+}
+
+/// A read-only file image.
+pub(crate) enum Mapped {
+    Empty,
+    Map(memmap2::Mmap),
+}
+
+impl std::ops::Deref for Mapped {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Mapped::Empty => &[],
+            Mapped::Map(m) => m,
+        }
+    }
+}

@@ -1,0 +1,195 @@
+//! Pipeline configuration (`pipelines/*.toml`): the parts each stage reads, validated with
+//! errors that name the offending key.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// What a stream is for in the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Camera frames (Image / CompressedImage).
+    Camera,
+    /// Camera intrinsics.
+    CameraInfo,
+    /// Raw LiDAR packets (VelodyneScan, pcap data packets).
+    Lidar,
+    /// LiDAR position (GPS/PPS) packets.
+    LidarPosition,
+    /// Decoded point clouds.
+    Pointcloud,
+    /// Tele-operation steering command.
+    Steering,
+    /// Wheel odometry.
+    WheelOdom,
+    /// Visual odometry.
+    VisualOdom,
+    /// Odometry of unknown origin.
+    Odom,
+    /// Ground-truth poses.
+    GroundTruth,
+    /// Other poses.
+    Pose,
+    /// Inertial measurements.
+    Imu,
+    /// Transforms.
+    Tf,
+    /// Static transforms.
+    TfStatic,
+    /// GNSS fixes.
+    Gnss,
+    /// A scalar signal.
+    Scalar,
+    /// Kept raw, undecoded.
+    Raw,
+    /// Not ingested.
+    Ignore,
+}
+
+impl Role {
+    /// The snake_case name used for stream names and manifests.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Camera => "camera",
+            Role::CameraInfo => "camera_info",
+            Role::Lidar => "lidar",
+            Role::LidarPosition => "lidar_position",
+            Role::Pointcloud => "pointcloud",
+            Role::Steering => "steering",
+            Role::WheelOdom => "wheel_odom",
+            Role::VisualOdom => "visual_odom",
+            Role::Odom => "odom",
+            Role::GroundTruth => "ground_truth",
+            Role::Pose => "pose",
+            Role::Imu => "imu",
+            Role::Tf => "tf",
+            Role::TfStatic => "tf_static",
+            Role::Gnss => "gnss",
+            Role::Scalar => "scalar",
+            Role::Raw => "raw",
+            Role::Ignore => "ignore",
+        }
+    }
+}
+
+/// Which clock a stream's time axis uses downstream; both are always stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// The log's receive time (bag time, MCAP log_time, pcap capture time).
+    Log,
+    /// The message's header.stamp (sensor or driver time).
+    Header,
+}
+
+/// The `[ingest]` section.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IngestConfig {
+    /// Topic → role; topics not listed get a role guessed from their type and name.
+    pub roles: BTreeMap<String, Role>,
+    /// Role → clock override (default: header stamp when the stream has one).
+    pub clock: BTreeMap<Role, Clock>,
+    /// Target size of an uncompressed blob chunk in bytes.
+    pub blob_chunk_bytes: usize,
+    /// zstd level of blob chunks.
+    pub zstd_level: i32,
+    /// UDP port of Velodyne data packets in pcap inputs.
+    pub lidar_data_port: u16,
+    /// UDP port of Velodyne position packets in pcap inputs.
+    pub lidar_position_port: u16,
+    /// Keep messages of unknown types raw in the blob store.
+    pub keep_unknown: bool,
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        IngestConfig {
+            roles: BTreeMap::new(),
+            clock: BTreeMap::new(),
+            blob_chunk_bytes: 4 << 20,
+            zstd_level: 1,
+            lidar_data_port: 2368,
+            lidar_position_port: 8308,
+            keep_unknown: true,
+        }
+    }
+}
+
+/// A pipeline file. Sections of stages this version does not run are kept as they are.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PipelineConfig {
+    /// Pipeline name.
+    pub name: Option<String>,
+    /// Free text.
+    pub description: Option<String>,
+    /// The ingest stage.
+    pub ingest: IngestConfig,
+    /// Other stages' sections, validated by those stages.
+    #[serde(flatten)]
+    pub other: BTreeMap<String, toml::Value>,
+}
+
+/// A config file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Unreadable file.
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Invalid TOML or an invalid key/value; the message names the key and allowed values.
+    #[error("{path}: {detail}")]
+    Invalid { path: String, detail: String },
+}
+
+impl PipelineConfig {
+    /// Loads and validates a pipeline file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|detail| ConfigError::Invalid {
+            path: path.display().to_string(),
+            detail,
+        })
+    }
+
+    /// Parses pipeline TOML text.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string().trim_end().to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_role_names_key_and_choices() {
+        let e = PipelineConfig::parse("[ingest.roles]\n\"/cam\" = \"kamera\"\n").unwrap_err();
+        assert!(e.contains("kamera") && e.contains("camera"), "{e}");
+    }
+
+    #[test]
+    fn unknown_ingest_key_is_named() {
+        let e = PipelineConfig::parse("[ingest]\nzstd_levle = 3\n").unwrap_err();
+        assert!(e.contains("zstd_levle"), "{e}");
+    }
+
+    #[test]
+    fn roles_parse() {
+        let c = PipelineConfig::parse(
+            "[ingest.roles]\n\"/a\" = \"wheel_odom\"\n[ingest.clock]\nwheel_odom = \"log\"\n",
+        )
+        .unwrap();
+        assert_eq!(c.ingest.roles["/a"], Role::WheelOdom);
+        assert_eq!(c.ingest.clock[&Role::WheelOdom], Clock::Log);
+    }
+}

@@ -1,0 +1,210 @@
+//! The `ugvdata` command line: arguments → a stage call → an exit code.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use ugvdata::config::PipelineConfig;
+use ugvdata::exit;
+use ugvdata::stages::{info, ingest};
+
+#[derive(Parser)]
+#[command(
+    name = "ugvdata",
+    version,
+    about = "Ground-robot drive logs → training datasets, evaluation reports and dataset releases",
+    long_about = "Ground-robot drive logs → training datasets, evaluation reports and dataset releases.\n\n\
+Reads ROS1 bags, ROS2 bags (sqlite3 and MCAP storage), plain MCAP and raw Velodyne pcap/pcapng \
+captures; the format is detected from the file's first bytes.\n\n\
+Exit codes: 0 ok, 1 error, 2 usage, 3 completed but damaged input lost data \
+(everything intact before the damage was recovered).",
+    after_help = "Examples:\n  ugvdata info drive.bag\n  ugvdata ingest drive.bag velodyne.pcap --out drives/d1\n\nRun `ugvdata <command> --help` for each command's options."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Show what a log holds: format, duration, compression, per-topic counts, times and rates.
+    #[command(after_help = "Examples:\n  \
+ugvdata info drive.bag\n  \
+ugvdata info rosbag2_dir/ --json | jq '.topics[] | {topic, count}'\n  \
+ugvdata info capture.pcap --scan        # read every record: gaps, disorder, damage\n\n\
+Indexed files (bags with an index, MCAP with a summary) are summarised from the index alone; \
+files without one are scanned. Exit 3 when damage was found.")]
+    Info {
+        /// A log file, a rosbag2 directory or its metadata.yaml.
+        path: PathBuf,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+        /// Read every message (finds gaps, out-of-order times and damage) even when an index exists.
+        #[arg(long)]
+        scan: bool,
+    },
+    /// Read the raw logs of one drive into a normalised, indexed drive store.
+    #[command(after_help = "Examples:\n  \
+ugvdata ingest drive.bag --out drives/d1\n  \
+ugvdata ingest drive.bag velodyne.pcap --pipeline pipelines/corridor-steering.toml --out drives/d1\n  \
+ugvdata ingest rosbag2_dir/ --out drives/d2 --json\n\n\
+Without --pipeline, roles (camera, lidar, steering, wheel_odom, ...) are guessed from message \
+types and topic names and reported. The store is written to a temporary directory and renamed \
+into place when complete. Exit 3 when damaged input lost data (everything intact is kept).")]
+    Ingest {
+        /// The files (or rosbag2 directories) of one recording, e.g. a bag plus a pcap.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// The drive directory to create.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Pipeline config whose [ingest] section maps topics to roles.
+        #[arg(long)]
+        pipeline: Option<PathBuf>,
+        /// Replace an existing drive directory.
+        #[arg(long)]
+        force: bool,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { exit::USAGE as u8 } else { 0 });
+        }
+    };
+    match run(cli) {
+        Ok(code) => ExitCode::from(code as u8),
+        Err(e) => {
+            if is_broken_pipe(&e) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::from(exit::ERROR as u8)
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+fn print_out(s: &str) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(s.as_bytes())?;
+    out.flush()?;
+    Ok(())
+}
+
+/// A progress bar on a terminal; hidden when stderr is piped or with --json.
+fn progress(enabled: bool, what: &str) -> ProgressBar {
+    if !enabled || !std::io::stderr().is_terminal() {
+        return ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
+    }
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} msgs ({per_sec}, eta {eta})",
+        )
+        .expect("valid template"),
+    );
+    bar.set_prefix(what.to_string());
+    bar
+}
+
+fn run(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Command::Info { path, json, scan } => {
+            let report =
+                info::info(&path, scan).with_context(|| format!("reading {}", path.display()))?;
+            if json {
+                print_out(&(serde_json::to_string_pretty(&report)? + "\n"))?;
+            } else {
+                print_out(&info::render(&report))?;
+            }
+            Ok(if report.lossy {
+                exit::DATA_LOSS
+            } else {
+                exit::OK
+            })
+        }
+        Command::Ingest {
+            inputs,
+            out,
+            pipeline,
+            force,
+            json,
+        } => {
+            let config = match &pipeline {
+                Some(p) => PipelineConfig::load(p)?,
+                None => PipelineConfig::default(),
+            };
+            let bar = progress(!json, "ingest");
+            let outcome = ingest::ingest(
+                &ingest::IngestRequest {
+                    inputs: &inputs,
+                    out: &out,
+                    config: &config.ingest,
+                    force,
+                },
+                &bar,
+            )
+            .with_context(|| format!("ingesting into {}", out.display()))?;
+            bar.finish_and_clear();
+            let m = &outcome.manifest;
+            if json {
+                let summary = serde_json::json!({
+                    "drive": outcome.dir.display().to_string(),
+                    "lossy": m.lossy,
+                    "inputs_hash": m.inputs_hash,
+                    "sources": m.sources.iter().map(|s| serde_json::json!({
+                        "path": s.path, "format": s.format, "messages": s.messages,
+                        "damage": s.damage, "skipped": s.skipped,
+                    })).collect::<Vec<_>>(),
+                    "streams": m.streams.iter().map(|(name, s)| serde_json::json!({
+                        "name": name, "topic": s.topic, "type": s.msg_type, "role": s.role,
+                        "role_source": s.role_source, "count": s.count, "rows": s.rows,
+                        "clock": s.clock, "decode_errors": s.decode_errors,
+                    })).collect::<Vec<_>>(),
+                    "problems": m.problems,
+                });
+                print_out(&(serde_json::to_string_pretty(&summary)? + "\n"))?;
+            } else {
+                let mut s = format!("drive store: {}\n", outcome.dir.display());
+                for (name, st) in &m.streams {
+                    s += &format!(
+                        "  {name:24} {:8} msgs  {:<40} role {} ({})\n",
+                        st.count, st.topic, st.role, st.role_source
+                    );
+                }
+                for t in &m.skipped_topics {
+                    s += &format!("  skipped {} ({}): {}\n", t.topic, t.msg_type, t.reason);
+                }
+                for p in &m.problems {
+                    s += &format!("  problem: {p}\n");
+                }
+                if m.lossy {
+                    s += "damaged input: data was lost (intact data kept); exit 3\n";
+                }
+                print_out(&s)?;
+            }
+            Ok(if m.lossy { exit::DATA_LOSS } else { exit::OK })
+        }
+    }
+}

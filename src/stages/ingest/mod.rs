@@ -1,0 +1,576 @@
+//! `ugvdata ingest`: raw logs of one drive → a normalised, indexed drive store.
+//!
+//! One pass over every input: small streams become Parquet tables, heavy payloads go to
+//! blob files, and the manifest records sources (size, sha256), streams (role, clock,
+//! counts, rates, gaps) and damage. Output is assembled in a temporary directory and renamed
+//! into place, so a failed ingest leaves nothing that looks finished.
+
+pub mod roles;
+pub mod rows;
+pub mod stats;
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use indicatif::ProgressBar;
+use ugv_formats::msg::{decode_typed, TypedKind};
+use ugv_formats::{Connection, Filter, Format, LogReader};
+
+use crate::config::{Clock, IngestConfig, Role};
+use crate::hash::{sha256_file, Sha256Hex};
+use crate::store::blob::{BlobError, BlobWriter};
+use crate::store::manifest::*;
+use crate::store::table::{TableError, TableWriter};
+use roles::RoleSource;
+use rows::Kind;
+use stats::TimeStats;
+
+/// Decode errors quoted in full in the manifest per stream (all are counted).
+const QUOTED_DECODE_ERRORS: u64 = 3;
+
+/// What can stop an ingest.
+#[derive(Debug, thiserror::Error)]
+pub enum IngestError {
+    /// An input could not be opened or read at all.
+    #[error(transparent)]
+    Input(#[from] ugv_formats::Error),
+    /// Writing a table failed.
+    #[error(transparent)]
+    Table(#[from] TableError),
+    /// Writing a blob file failed.
+    #[error(transparent)]
+    Blob(#[from] BlobError),
+    /// File system trouble on the output side.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The output exists and `--force` was not given.
+    #[error("{0}: already exists (use --force to replace it)")]
+    Exists(PathBuf),
+    /// Nothing to do.
+    #[error("no inputs given")]
+    NoInputs,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IngestError + '_ {
+    move |source| IngestError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// What to ingest and how.
+pub struct IngestRequest<'a> {
+    /// The files (or rosbag2 directories) of one recording.
+    pub inputs: &'a [PathBuf],
+    /// The drive directory to create.
+    pub out: &'a Path,
+    /// The `[ingest]` config.
+    pub config: &'a IngestConfig,
+    /// Replace an existing drive directory.
+    pub force: bool,
+}
+
+/// A finished ingest.
+pub struct IngestOutcome {
+    /// The manifest as written.
+    pub manifest: DriveManifest,
+    /// Where it was written.
+    pub dir: PathBuf,
+}
+
+struct Plan {
+    name: String,
+    role: Role,
+    role_source: RoleSource,
+    kind: Kind,
+    typed: Option<TypedKind>,
+    source: usize,
+    conn: Connection,
+    table: TableWriter,
+    blob: Option<BlobWriter>,
+    log: TimeStats,
+    header: TimeStats,
+    count: u64,
+    rows: u64,
+    decode_errors: u64,
+    quoted_errors: Vec<String>,
+}
+
+fn open_input(path: &Path, cfg: &IngestConfig) -> Result<Box<dyn LogReader>, IngestError> {
+    match ugv_formats::detect(path)? {
+        Format::Pcap | Format::Pcapng => Ok(Box::new(ugv_formats::pcap::PcapFile::open_with(
+            path,
+            ugv_formats::pcap::PcapOptions {
+                data_port: cfg.lidar_data_port,
+                position_port: cfg.lidar_position_port,
+            },
+        )?)),
+        _ => Ok(ugv_formats::open(path)?),
+    }
+}
+
+fn kind_of(conn: &Connection) -> (Kind, Option<TypedKind>) {
+    match conn.msg_type.as_str() {
+        "velodyne/DataPacket" => (Kind::PcapData, None),
+        "velodyne/PositionPacket" => (Kind::PcapPosition, None),
+        _ => match TypedKind::of(conn) {
+            Some(t) => (Kind::of_typed(t), Some(t)),
+            None => (Kind::Raw, None),
+        },
+    }
+}
+
+fn unique_name(base: &str, taken: &BTreeMap<String, usize>) -> String {
+    if !taken.contains_key(base) {
+        return base.to_string();
+    }
+    (2..)
+        .map(|i| format!("{base}_{i}"))
+        .find(|n| !taken.contains_key(n))
+        .unwrap()
+}
+
+/// Runs an ingest; progress goes to `bar` (pass a hidden bar to stay quiet).
+pub fn ingest(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<IngestOutcome, IngestError> {
+    if req.inputs.is_empty() {
+        return Err(IngestError::NoInputs);
+    }
+    if req.out.exists() && !req.force {
+        return Err(IngestError::Exists(req.out.to_path_buf()));
+    }
+    let cfg = req.config;
+    let mut readers = Vec::new();
+    for p in req.inputs {
+        readers.push(open_input(p, cfg)?);
+    }
+
+    let tmp = temp_sibling(req.out, "tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+    }
+    std::fs::create_dir_all(tmp.join("tables")).map_err(io_err(&tmp))?;
+    std::fs::create_dir_all(tmp.join("blobs")).map_err(io_err(&tmp))?;
+    let result = ingest_into(req, &mut readers, &tmp, bar);
+    match result {
+        Ok(manifest) => {
+            publish(&tmp, req.out)?;
+            Ok(IngestOutcome {
+                manifest,
+                dir: req.out.to_path_buf(),
+            })
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn ingest_into(
+    req: &IngestRequest<'_>,
+    readers: &mut [Box<dyn LogReader>],
+    tmp: &Path,
+    bar: &ProgressBar,
+) -> Result<DriveManifest, IngestError> {
+    let cfg = req.config;
+    // Hash the inputs on the other core while this one parses them.
+    let file_lists: Vec<Vec<PathBuf>> = readers.iter().map(|r| source_files(r.as_ref())).collect();
+    std::thread::scope(|scope| {
+        let hasher = scope.spawn(|| -> Result<Vec<Vec<SourceFile>>, IngestError> {
+            file_lists
+                .iter()
+                .map(|files| {
+                    files
+                        .iter()
+                        .map(|f| {
+                            let (size, sha256) = sha256_file(f).map_err(io_err(f))?;
+                            Ok(SourceFile {
+                                name: f
+                                    .file_name()
+                                    .map(|n| n.to_string_lossy().into_owned())
+                                    .unwrap_or_default(),
+                                size,
+                                sha256,
+                            })
+                        })
+                        .collect()
+                })
+                .collect()
+        });
+        let (plans, skipped_topics, mut sources, mut problems) = read_all(req, readers, tmp, bar)?;
+        let files = hasher.join().expect("hash thread")?;
+        for (s, f) in sources.iter_mut().zip(files) {
+            s.files = f;
+        }
+
+        let mut streams = BTreeMap::new();
+        let mut lossy = sources.iter().any(|s| !s.damage.is_empty());
+        for p in plans {
+            let (name, stream) = finish_stream(p, tmp, cfg, &mut problems)?;
+            if stream.decode_errors > 0 {
+                lossy = true;
+            }
+            streams.insert(name, stream);
+        }
+        for s in &sources {
+            for d in &s.damage {
+                problems.push(format!("{}: at byte {}: {}", d.file, d.offset, d.what));
+            }
+        }
+        let config = serde_json::to_value(cfg).expect("config serialises");
+        let mut h = Sha256Hex::new();
+        h.update(env!("CARGO_PKG_VERSION").as_bytes());
+        h.update(config.to_string().as_bytes());
+        for s in &sources {
+            for f in &s.files {
+                h.update(f.sha256.as_bytes());
+            }
+        }
+        let manifest = DriveManifest {
+            schema: DRIVE_SCHEMA.into(),
+            tool: Tool {
+                name: "ugvdata".into(),
+                version: env!("CARGO_PKG_VERSION").into(),
+            },
+            inputs_hash: h.finish(),
+            config,
+            sources,
+            streams,
+            skipped_topics,
+            lossy,
+            problems,
+        };
+        let json = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
+        let mpath = tmp.join("drive.json");
+        std::fs::write(&mpath, [json.as_slice(), b"\n"].concat()).map_err(io_err(&mpath))?;
+        Ok(manifest)
+    })
+}
+
+type ReadAll = (Vec<Plan>, Vec<SkippedTopic>, Vec<Source>, Vec<String>);
+
+fn read_all(
+    req: &IngestRequest<'_>,
+    readers: &mut [Box<dyn LogReader>],
+    tmp: &Path,
+    bar: &ProgressBar,
+) -> Result<ReadAll, IngestError> {
+    let cfg = req.config;
+    let mut plans: Vec<Plan> = Vec::new();
+    let mut names: BTreeMap<String, usize> = BTreeMap::new();
+    let mut skipped = Vec::new();
+    // (source, connection id) → plan index
+    let mut route: Vec<Vec<Option<usize>>> = Vec::new();
+    let mut total = 0u64;
+    for (si, r) in readers.iter_mut().enumerate() {
+        let summary = r.summary()?;
+        total += summary.topics.values().map(|t| t.count).sum::<u64>();
+        let mut routes = vec![None; r.connections().len()];
+        for conn in r.connections() {
+            let ctype = roles::canonical_type(&conn.msg_type);
+            let (role, role_source) = match cfg.roles.get(&conn.topic) {
+                Some(&role) => (role, RoleSource::Config),
+                None => (roles::guess(&ctype, &conn.topic), RoleSource::Guessed),
+            };
+            let (kind, typed) = kind_of(conn);
+            let reason = if role == Role::Ignore {
+                Some("role `ignore` in the pipeline config".to_string())
+            } else if kind == Kind::Raw && !cfg.keep_unknown {
+                Some("no decoder for this type and keep_unknown = false".into())
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                skipped.push(SkippedTopic {
+                    topic: conn.topic.clone(),
+                    msg_type: conn.msg_type.clone(),
+                    source: si,
+                    reason,
+                });
+                continue;
+            }
+            let base = if role == Role::Raw || kind == Kind::Raw {
+                format!("raw_{}", roles::topic_slug(&conn.topic))
+            } else {
+                role.name().to_string()
+            };
+            let name = unique_name(&base, &names);
+            names.insert(name.clone(), plans.len());
+            let table = TableWriter::create(
+                &tmp.join("tables").join(format!("{name}.parquet")),
+                kind.table(),
+            )?;
+            let blob = if kind.has_blob() {
+                Some(BlobWriter::create(
+                    &tmp.join("blobs").join(format!("{name}.ublob")),
+                    cfg.blob_chunk_bytes,
+                    cfg.zstd_level,
+                )?)
+            } else {
+                None
+            };
+            routes[conn.id as usize] = Some(plans.len());
+            plans.push(Plan {
+                name,
+                role,
+                role_source,
+                kind,
+                typed,
+                source: si,
+                conn: conn.clone(),
+                table,
+                blob,
+                log: TimeStats::default(),
+                header: TimeStats::default(),
+                count: 0,
+                rows: 0,
+                decode_errors: 0,
+                quoted_errors: Vec::new(),
+            });
+        }
+        route.push(routes);
+    }
+    bar.set_length(total);
+
+    let mut sources = Vec::new();
+    let problems = Vec::new();
+    for (si, r) in readers.iter_mut().enumerate() {
+        let routes = &route[si];
+        let mut failure: Option<IngestError> = None;
+        let report = r.read(&Filter::default(), &mut |m| {
+            bar.inc(1);
+            let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
+                return ControlFlow::Continue(());
+            };
+            let p = &mut plans[pi];
+            p.count += 1;
+            let typed = match p.typed {
+                Some(k) => match decode_typed(k, p.conn.encoding, &m.data) {
+                    Ok(t) => Some(t),
+                    Err(e) => {
+                        p.decode_errors += 1;
+                        if p.decode_errors <= QUOTED_DECODE_ERRORS {
+                            p.quoted_errors
+                                .push(format!("message at log time {} ns: {e}", m.log_time_ns));
+                        }
+                        return ControlFlow::Continue(());
+                    }
+                },
+                None => None,
+            };
+            let scan_index = p.count - 1;
+            match rows::write(
+                p.kind,
+                typed.as_ref(),
+                &m.data,
+                m.log_time_ns,
+                scan_index,
+                p.table.table(),
+                p.blob.as_mut(),
+            ) {
+                Ok(w) => {
+                    p.rows += w.rows;
+                    p.log.push(m.log_time_ns as i64);
+                    if let Some(h) = w.header_stamp_ns {
+                        p.header.push(h);
+                    }
+                }
+                Err(rows::RowError::Decode(e)) => {
+                    p.decode_errors += 1;
+                    p.quoted_errors.push(e.to_string());
+                }
+                Err(rows::RowError::Blob(e)) => {
+                    failure = Some(e.into());
+                    return ControlFlow::Break(());
+                }
+            }
+            if let Err(e) = p.table.maybe_flush() {
+                failure = Some(e.into());
+                return ControlFlow::Break(());
+            }
+            ControlFlow::Continue(())
+        })?;
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        sources.push(Source {
+            path: req.inputs[si].display().to_string(),
+            format: r.format().name().into(),
+            files: Vec::new(),
+            scanned: report.scanned,
+            messages: report.messages,
+            damage: report
+                .damage
+                .iter()
+                .map(|d| DamageNote {
+                    file: d.path.display().to_string(),
+                    offset: d.offset,
+                    what: d.what.clone(),
+                })
+                .collect(),
+            skipped: report.skipped.clone(),
+        });
+    }
+    Ok((plans, skipped, sources, problems))
+}
+
+fn finish_stream(
+    p: Plan,
+    tmp: &Path,
+    cfg: &IngestConfig,
+    problems: &mut Vec<String>,
+) -> Result<(String, Stream), IngestError> {
+    let table_rel = format!("tables/{}.parquet", p.name);
+    p.table.finish()?;
+    let blob_rel = match p.blob {
+        Some(b) => {
+            b.finish()?;
+            Some(format!("blobs/{}.ublob", p.name))
+        }
+        None => None,
+    };
+    let has_header = p.kind.has_header() && p.header.any_nonzero();
+    let clock = match cfg.clock.get(&p.role) {
+        Some(&c) => c,
+        None if has_header => Clock::Header,
+        None => Clock::Log,
+    };
+    let header_sum = p.header.finish();
+    let log_sum = p.log.finish();
+    let chosen = if clock == Clock::Header && has_header {
+        &header_sum
+    } else {
+        &log_sum
+    };
+    for e in &p.quoted_errors {
+        problems.push(format!("{} ({}): {e}", p.name, p.conn.topic));
+    }
+    if p.decode_errors > p.quoted_errors.len() as u64 {
+        problems.push(format!(
+            "{} ({}): {} messages failed to decode in all",
+            p.name, p.conn.topic, p.decode_errors
+        ));
+    }
+    if chosen.out_of_order > 0 {
+        problems.push(format!(
+            "{} ({}): {} messages out of order on the {} clock",
+            p.name,
+            p.conn.topic,
+            chosen.out_of_order,
+            if clock == Clock::Header {
+                "header"
+            } else {
+                "log"
+            }
+        ));
+    }
+    let to_range = |r: Option<stats::Range>| {
+        r.map(|r| TimeRange {
+            first_ns: r.first_ns,
+            last_ns: r.last_ns,
+        })
+    };
+    let table_path = tmp.join(&table_rel);
+    let table_sha256 = sha256_file(&table_path).map_err(io_err(&table_path))?.1;
+    let blob_sha256 = match &blob_rel {
+        Some(rel) => {
+            let bp = tmp.join(rel);
+            Some(sha256_file(&bp).map_err(io_err(&bp))?.1)
+        }
+        None => None,
+    };
+    let stream = Stream {
+        topic: p.conn.topic.clone(),
+        msg_type: p.conn.msg_type.clone(),
+        role: p.role.name().into(),
+        role_source: match p.role_source {
+            RoleSource::Config => "config".into(),
+            RoleSource::Guessed => "guessed".into(),
+        },
+        kind: serde_json::to_value(p.kind)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
+        source: p.source,
+        count: p.count - p.decode_errors,
+        rows: p.rows,
+        clock: if clock == Clock::Header && has_header {
+            "header".into()
+        } else {
+            "log".into()
+        },
+        log_time: to_range(log_sum.range),
+        header_stamp: if p.kind.has_header() {
+            to_range(header_sum.range)
+        } else {
+            None
+        },
+        rate_hz: chosen.rate_hz.map(|r| (r * 1e6).round() / 1e6),
+        period_ns: chosen.period_ns,
+        gaps: chosen
+            .gaps
+            .iter()
+            .map(|g| GapNote {
+                after_ns: g.after_ns,
+                gap_ns: g.gap_ns,
+            })
+            .collect(),
+        gap_count: chosen.gap_count,
+        out_of_order: chosen.out_of_order,
+        decode_errors: p.decode_errors,
+        table: table_rel,
+        blob: blob_rel,
+        table_sha256,
+        blob_sha256,
+    };
+    Ok((p.name, stream))
+}
+
+/// Every file a reader consists of; for rosbag2 also metadata.yaml.
+fn source_files(r: &dyn LogReader) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = r.paths().to_vec();
+    if matches!(r.format(), Format::Rosbag2Sqlite3 | Format::Rosbag2Mcap) {
+        if let Some(dir) = files.first().and_then(|p| p.parent()) {
+            let m = dir.join("metadata.yaml");
+            if m.is_file() && !files.contains(&m) {
+                files.insert(0, m);
+            }
+        }
+    }
+    files
+}
+
+/// `<parent>/.<name>.<tag>-<pid>`: a sibling, so the final rename stays on one file system.
+fn temp_sibling(out: &Path, tag: &str) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "drive".into());
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    parent.join(format!(".{name}.{tag}-{}", std::process::id()))
+}
+
+/// Moves a finished temp directory into place, replacing an old one only after the new one
+/// is complete.
+fn publish(tmp: &Path, out: &Path) -> Result<(), IngestError> {
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(io_err(parent))?;
+    }
+    if out.exists() {
+        let old = temp_sibling(out, "old");
+        std::fs::rename(out, &old).map_err(io_err(out))?;
+        std::fs::rename(tmp, out).map_err(io_err(out))?;
+        std::fs::remove_dir_all(&old).map_err(io_err(&old))?;
+    } else {
+        std::fs::rename(tmp, out).map_err(io_err(out))?;
+    }
+    Ok(())
+}

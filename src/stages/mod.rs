@@ -1,0 +1,4 @@
+//! Pipeline stages: orchestration of readers, algorithms and the store.
+
+pub mod info;
+pub mod ingest;

@@ -1,0 +1,294 @@
+//! The blob store: heavy payloads (image bytes, LiDAR packets) in zstd-compressed chunks with
+//! a chunk index in the footer, so one payload is fetched by decompressing one chunk.
+//!
+//! Layout (all integers little endian):
+//! `b"UGVBLOB1"` · zstd frame per chunk · index: per chunk (offset u64, compressed u32,
+//! raw u32) · chunk count u32 · `b"UGVBLOB1"`.
+
+use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// Magic at both ends of a blob file.
+pub const MAGIC: &[u8; 8] = b"UGVBLOB1";
+
+/// Where a payload lives: chunk number, offset and length inside the decompressed chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BlobRef {
+    /// Chunk number (0-based).
+    pub chunk: u32,
+    /// Byte offset inside the decompressed chunk.
+    pub offset: u32,
+    /// Payload length.
+    pub len: u32,
+}
+
+/// Errors of the blob store.
+#[derive(Debug, thiserror::Error)]
+pub enum BlobError {
+    /// I/O failure on the named file.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not a complete blob file.
+    #[error("{path}: not a complete blob file: {what}")]
+    Corrupt { path: PathBuf, what: String },
+    /// A reference outside what the file holds.
+    #[error("{path}: blob chunk {chunk} offset {offset} len {len} is outside the file's data")]
+    BadRef {
+        path: PathBuf,
+        chunk: u32,
+        offset: u32,
+        len: u32,
+    },
+}
+
+/// Appends payloads, compressing a chunk whenever it reaches the target size.
+pub struct BlobWriter {
+    path: PathBuf,
+    out: BufWriter<std::fs::File>,
+    chunk: Vec<u8>,
+    target: usize,
+    pos: u64,
+    index: Vec<(u64, u32, u32)>,
+    compressor: zstd::bulk::Compressor<'static>,
+    scratch: Vec<u8>,
+}
+
+impl BlobWriter {
+    /// Creates a blob file; chunks of about `target` bytes compressed at zstd `level`.
+    pub fn create(path: &Path, target: usize, level: i32) -> Result<Self, BlobError> {
+        let io = |source| BlobError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let f = std::fs::File::create(path).map_err(io)?;
+        let mut out = BufWriter::with_capacity(1 << 20, f);
+        out.write_all(MAGIC).map_err(io)?;
+        let compressor = zstd::bulk::Compressor::new(level).map_err(io)?;
+        Ok(BlobWriter {
+            path: path.to_path_buf(),
+            out,
+            chunk: Vec::with_capacity(target + (1 << 16)),
+            target: target.clamp(1 << 12, 1 << 30),
+            pos: MAGIC.len() as u64,
+            index: Vec::new(),
+            compressor,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// Stores one payload and returns where it went.
+    pub fn put(&mut self, bytes: &[u8]) -> Result<BlobRef, BlobError> {
+        if !self.chunk.is_empty() && self.chunk.len() + bytes.len() > self.target {
+            self.flush_chunk()?;
+        }
+        let r = BlobRef {
+            chunk: self.index.len() as u32,
+            offset: self.chunk.len() as u32,
+            len: bytes.len() as u32,
+        };
+        self.chunk.extend_from_slice(bytes);
+        Ok(r)
+    }
+
+    fn flush_chunk(&mut self) -> Result<(), BlobError> {
+        if self.chunk.is_empty() {
+            return Ok(());
+        }
+        let io = |source| BlobError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        self.scratch.clear();
+        self.scratch
+            .reserve(zstd::zstd_safe::compress_bound(self.chunk.len()));
+        self.compressor
+            .compress_to_buffer(&self.chunk, &mut self.scratch)
+            .map_err(io)?;
+        self.out.write_all(&self.scratch).map_err(io)?;
+        self.index
+            .push((self.pos, self.scratch.len() as u32, self.chunk.len() as u32));
+        self.pos += self.scratch.len() as u64;
+        self.chunk.clear();
+        Ok(())
+    }
+
+    /// Writes the last chunk and the footer; returns (chunks, bytes on disk).
+    pub fn finish(mut self) -> Result<(u32, u64), BlobError> {
+        self.flush_chunk()?;
+        let io = |source| BlobError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        let mut footer = Vec::with_capacity(self.index.len() * 16 + 12);
+        for (off, c, r) in &self.index {
+            footer.extend_from_slice(&off.to_le_bytes());
+            footer.extend_from_slice(&c.to_le_bytes());
+            footer.extend_from_slice(&r.to_le_bytes());
+        }
+        footer.extend_from_slice(&(self.index.len() as u32).to_le_bytes());
+        footer.extend_from_slice(MAGIC);
+        self.out.write_all(&footer).map_err(io)?;
+        self.out.flush().map_err(io)?;
+        self.out.get_ref().sync_all().map_err(io)?;
+        Ok((self.index.len() as u32, self.pos + footer.len() as u64))
+    }
+}
+
+/// Reads payloads back, caching the last decompressed chunk.
+pub struct BlobReader {
+    path: PathBuf,
+    file: std::fs::File,
+    index: Vec<(u64, u32, u32)>,
+    cached: Option<(u32, Vec<u8>)>,
+}
+
+impl BlobReader {
+    /// Opens a blob file and loads its chunk index.
+    pub fn open(path: &Path) -> Result<Self, BlobError> {
+        let io = |source| BlobError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let corrupt = |what: &str| BlobError::Corrupt {
+            path: path.to_path_buf(),
+            what: what.into(),
+        };
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        if len < 20 {
+            return Err(corrupt("shorter than header and footer"));
+        }
+        let mut head = [0u8; 8];
+        file.read_exact(&mut head).map_err(io)?;
+        let mut tail = [0u8; 12];
+        file.seek(SeekFrom::End(-12)).map_err(io)?;
+        file.read_exact(&mut tail).map_err(io)?;
+        if &head != MAGIC || &tail[4..] != MAGIC {
+            return Err(corrupt("missing UGVBLOB1 magic (file cut short?)"));
+        }
+        let n = u32::from_le_bytes(tail[..4].try_into().unwrap()) as u64;
+        let index_len = n * 16;
+        if index_len + 20 > len {
+            return Err(corrupt("chunk index larger than the file"));
+        }
+        file.seek(SeekFrom::End(-12 - index_len as i64))
+            .map_err(io)?;
+        let mut raw = vec![0u8; index_len as usize];
+        file.read_exact(&mut raw).map_err(io)?;
+        let data_end = len - 12 - index_len;
+        let index: Vec<(u64, u32, u32)> = raw
+            .chunks_exact(16)
+            .map(|c| {
+                (
+                    u64::from_le_bytes(c[..8].try_into().unwrap()),
+                    u32::from_le_bytes(c[8..12].try_into().unwrap()),
+                    u32::from_le_bytes(c[12..].try_into().unwrap()),
+                )
+            })
+            .collect();
+        if index
+            .iter()
+            .any(|&(o, c, _)| o < 8 || o + c as u64 > data_end)
+        {
+            return Err(corrupt("chunk index points outside the data"));
+        }
+        Ok(BlobReader {
+            path: path.to_path_buf(),
+            file,
+            index,
+            cached: None,
+        })
+    }
+
+    /// Number of chunks.
+    pub fn chunks(&self) -> usize {
+        self.index.len()
+    }
+
+    /// Fetches one payload.
+    pub fn get(&mut self, r: BlobRef) -> Result<&[u8], BlobError> {
+        let bad = || BlobError::BadRef {
+            path: self.path.clone(),
+            chunk: r.chunk,
+            offset: r.offset,
+            len: r.len,
+        };
+        let &(off, csize, rsize) = self.index.get(r.chunk as usize).ok_or_else(bad)?;
+        if r.offset as u64 + r.len as u64 > rsize as u64 {
+            return Err(bad());
+        }
+        if self.cached.as_ref().is_none_or(|(c, _)| *c != r.chunk) {
+            let io = |source| BlobError::Io {
+                path: self.path.clone(),
+                source,
+            };
+            let mut comp = vec![0u8; csize as usize];
+            self.file.seek(SeekFrom::Start(off)).map_err(io)?;
+            self.file.read_exact(&mut comp).map_err(io)?;
+            let raw =
+                zstd::bulk::decompress(&comp, rsize as usize).map_err(|e| BlobError::Corrupt {
+                    path: self.path.clone(),
+                    what: format!("chunk {} does not decompress: {e}", r.chunk),
+                })?;
+            if raw.len() != rsize as usize {
+                return Err(BlobError::Corrupt {
+                    path: self.path.clone(),
+                    what: format!(
+                        "chunk {} decompressed to {} bytes, index says {rsize}",
+                        r.chunk,
+                        raw.len()
+                    ),
+                });
+            }
+            self.cached = Some((r.chunk, raw));
+        }
+        let (_, data) = self.cached.as_ref().unwrap();
+        Ok(&data[r.offset as usize..(r.offset + r.len) as usize])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_across_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.ublob");
+        let mut w = BlobWriter::create(&p, 4096, 1).unwrap();
+        let payloads: Vec<Vec<u8>> = (0..200u32)
+            .map(|i| (0..(i * 37 % 1500)).map(|j| (i ^ j) as u8).collect())
+            .collect();
+        let refs: Vec<BlobRef> = payloads.iter().map(|p| w.put(p).unwrap()).collect();
+        let (chunks, _) = w.finish().unwrap();
+        assert!(chunks > 10);
+        let mut r = BlobReader::open(&p).unwrap();
+        assert_eq!(r.chunks(), chunks as usize);
+        for (i, rf) in refs.iter().enumerate().rev() {
+            assert_eq!(r.get(*rf).unwrap(), &payloads[i][..]);
+        }
+        let bad = BlobRef {
+            chunk: chunks,
+            offset: 0,
+            len: 1,
+        };
+        assert!(r.get(bad).is_err());
+    }
+
+    #[test]
+    fn truncated_file_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.ublob");
+        let mut w = BlobWriter::create(&p, 4096, 1).unwrap();
+        w.put(&[1, 2, 3]).unwrap();
+        w.finish().unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 3]).unwrap();
+        let e = BlobReader::open(&p).err().unwrap().to_string();
+        assert!(e.contains("not a complete blob file"), "{e}");
+    }
+}

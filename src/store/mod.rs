@@ -1,0 +1,5 @@
+//! The drive store: a manifest, Parquet tables of small streams, blob files of payloads.
+
+pub mod blob;
+pub mod manifest;
+pub mod table;
