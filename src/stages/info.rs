@@ -102,7 +102,7 @@ pub fn info(path: &Path, full: bool) -> ugv_formats::Result<Info> {
             }
             ControlFlow::Continue(())
         })?;
-        scanned = scanned || report.scanned;
+        scanned = true;
         lossy = report.lossy();
         for d in &report.damage {
             problems.push(format!(

@@ -1,1 +1,6 @@
+//! Integration tests: the real `ugvdata` binary on the fixtures.
 
+mod cli;
+mod info;
+mod ingest;
+mod util;

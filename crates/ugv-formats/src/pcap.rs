@@ -89,7 +89,15 @@ impl PcapFile {
 
     /// Opens a capture whose sensor sends to the given ports; scans it once for statistics.
     pub fn open_with(path: &Path, opts: PcapOptions) -> Result<PcapFile> {
-        let map = map_file(path)?;
+        Self::from_mapped(map_file(path)?, path, opts)
+    }
+
+    /// Reads a capture held in memory like [`PcapFile::open_with`]; `name` labels errors and damage.
+    pub fn from_bytes(bytes: Vec<u8>, name: &Path, opts: PcapOptions) -> Result<PcapFile> {
+        Self::from_mapped(Mapped::Owned(bytes), name, opts)
+    }
+
+    fn from_mapped(map: Mapped, path: &Path, opts: PcapOptions) -> Result<PcapFile> {
         let mut stats = [TopicStats::default(), TopicStats::default()];
         let mut messages = 0u64;
         let out = parse(&map, path, &opts, &mut |conn, t, _| {

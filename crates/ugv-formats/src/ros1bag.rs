@@ -267,7 +267,15 @@ struct InnerResult {
 impl Ros1Bag {
     /// Opens a bag, using its index when it is intact and scanning it otherwise.
     pub fn open(path: &Path) -> Result<Ros1Bag> {
-        let map = map_file(path)?;
+        Self::from_mapped(map_file(path)?, path)
+    }
+
+    /// Reads a bag held in memory like [`Ros1Bag::open`]; `name` labels errors and damage.
+    pub fn from_bytes(bytes: Vec<u8>, name: &Path) -> Result<Ros1Bag> {
+        Self::from_mapped(Mapped::Owned(bytes), name)
+    }
+
+    fn from_mapped(map: Mapped, path: &Path) -> Result<Ros1Bag> {
         if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
             return Err(Error::Malformed {
                 path: path.to_path_buf(),

@@ -38,6 +38,8 @@ pub(crate) fn map_file(path: &std::path::Path) -> crate::Result<Mapped> {
 pub(crate) enum Mapped {
     Empty,
     Map(memmap2::Mmap),
+    /// Bytes already in memory (fuzzing, tests, data that never touched a file).
+    Owned(Vec<u8>),
 }
 
 impl std::ops::Deref for Mapped {
@@ -46,6 +48,7 @@ impl std::ops::Deref for Mapped {
         match self {
             Mapped::Empty => &[],
             Mapped::Map(m) => m,
+            Mapped::Owned(v) => v,
         }
     }
 }

@@ -91,6 +91,9 @@ impl Fail {
     }
 }
 
+/// Most elements of zero wire size (empty messages) one array may hold.
+pub(crate) const MAX_EMPTY_ELEMENTS: usize = 4096;
+
 /// Reads primitives from a message, checking every length against what remains.
 #[derive(Debug, Clone)]
 pub(crate) struct Cursor<'a> {
@@ -180,12 +183,6 @@ impl<'a> Cursor<'a> {
         !self.cdr
     }
 
-    /// Byte offset from the start of the message (header included).
-    #[inline]
-    pub(crate) fn pos(&self) -> usize {
-        self.pos
-    }
-
     /// Bytes left.
     #[inline]
     pub(crate) fn remaining(&self) -> usize {
@@ -265,8 +262,8 @@ impl<'a> Cursor<'a> {
     }
 
     /// An array or sequence count, checked against the bytes left assuming each element needs
-    /// at least `min_elem` bytes (taken as 1 for empty elements, so a corrupted count over
-    /// zero-sized elements cannot spin for billions of iterations either).
+    /// at least `min_elem` bytes. Elements of no bytes (empty messages) are capped at
+    /// [`MAX_EMPTY_ELEMENTS`] so a corrupted count cannot allocate or spin for billions.
     #[inline]
     pub(crate) fn seq_len(&mut self, min_elem: usize, what: &str) -> R<usize> {
         let at = {
@@ -285,10 +282,15 @@ impl<'a> Cursor<'a> {
     /// Fails when `n` elements of at least `min_elem` bytes cannot fit in what remains.
     #[inline]
     pub(crate) fn check_count(&self, n: usize, min_elem: usize, what: &str) -> R<()> {
-        let need = (n as u64).saturating_mul(min_elem.max(1) as u64);
-        if need > self.remaining() as u64 {
+        let fits = if min_elem == 0 {
+            n <= MAX_EMPTY_ELEMENTS.max(self.remaining())
+        } else {
+            (n as u64).saturating_mul(min_elem as u64) <= self.remaining() as u64
+        };
+        if !fits {
             return Err(self.fail(format!(
-                "{what} count {n} needs at least {need} bytes but only {} remain",
+                "{what} count {n} needs at least {} bytes but only {} remain",
+                (n as u64).saturating_mul(min_elem.max(1) as u64),
                 self.remaining()
             )));
         }

@@ -395,15 +395,15 @@ mod tests {
         d.extend([1, 0, 2, 0, 3, 0]); // d at 18..24
         d.extend(3u32.to_le_bytes()); // s at 24
         d.extend(b"ab\0");
-        d.extend([0; 5]); // e at 40
+        d.push(0); // e at 32
         d.extend((-4i64).to_le_bytes());
-        d.extend(1u32.to_le_bytes()); // count at 48
-        d.push(9); // k at 52
+        d.extend(1u32.to_le_bytes()); // count at 40
+        d.push(9); // k at 44
         d.extend([0; 3]);
-        d.extend(0.5f32.to_le_bytes()); // x at 56
-        d.push(5); // f at 60
+        d.extend(0.5f32.to_le_bytes()); // x at 48
+        d.push(5); // f at 52
         d.extend([0; 3]);
-        d.extend(6i32.to_le_bytes()); // g at 64
+        d.extend(6i32.to_le_bytes()); // g at 56
         let v = c.decode(&d).unwrap();
         assert_eq!(v.path("b"), Some(&Value::F64(2.0)));
         assert_eq!(v.path("d.2"), Some(&Value::U16(3)));
@@ -476,7 +476,7 @@ mod tests {
         match &e {
             crate::Error::Decode { msg_type, offset, detail } => {
                 assert_eq!(msg_type, "velodyne_msgs/VelodyneScan");
-                assert_eq!(*offset, 24);
+                assert_eq!(*offset, 28);
                 assert!(detail.contains("packets") && detail.contains("4294967295"), "{detail}");
             }
             other => panic!("{other}"),
@@ -513,5 +513,6 @@ mod tests {
         assert!(c.decode(&u32::MAX.to_le_bytes()).is_err());
         let v = c.decode(&2u32.to_le_bytes()).unwrap();
         assert_eq!(v.get("es").and_then(Value::as_array).map(<[Value]>::len), Some(2));
+        assert!(c.decode(&100_000u32.to_le_bytes()).is_err());
     }
 }

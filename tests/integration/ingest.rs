@@ -1,0 +1,337 @@
+//! `ugvdata ingest`: the drive store's contents, determinism and failure behaviour.
+
+use polars::prelude::*;
+use ugvdata::store::table::read_table;
+
+use crate::util::*;
+
+fn f64_at(df: &DataFrame, col: &str, i: usize) -> f64 {
+    df.column(col).unwrap().f64().unwrap().get(i).unwrap()
+}
+
+fn list_at(df: &DataFrame, col: &str, i: usize) -> Vec<f64> {
+    let s = df
+        .column(col)
+        .unwrap()
+        .list()
+        .unwrap()
+        .get_as_series(i)
+        .unwrap();
+    s.f64().unwrap().into_no_null_iter().collect()
+}
+
+#[test]
+fn ros1_streams_hold_the_values_rosbags_decodes() {
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let bag = fixtures().join("ros1/test1.bag");
+    let (code, v) = run_json(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    assert_eq!(manifest["schema"], "ugvdata/drive/1");
+    assert_eq!(manifest["sources"][0]["files"][0]["size"], 1470835);
+    assert_eq!(
+        manifest["sources"][0]["files"][0]["sha256"],
+        "fd759aa942a3ef549412ff724d15e7280a347a366996a012cf9079329ec28f4a"
+    );
+    let e = oracle("test1_values.json");
+    for (stream, topic) in [
+        ("imu", "/imu/data"),
+        ("odom", "/husky_velocity_controller/odom"),
+        ("gnss", "/fix"),
+    ] {
+        let s = &manifest["streams"][stream];
+        assert_eq!(s["topic"], topic);
+        assert_eq!(s["count"], e[topic]["count"], "{stream}");
+        assert_eq!(s["clock"], "header");
+        let df = read_table(&out.join(s["table"].as_str().unwrap())).unwrap();
+        assert_eq!(df.height() as u64, e[topic]["count"].as_u64().unwrap());
+        for row in e[topic]["rows"].as_array().unwrap() {
+            let i = row["index"].as_u64().unwrap() as usize;
+            let log = df
+                .column("log_time_ns")
+                .unwrap()
+                .u64()
+                .unwrap()
+                .get(i)
+                .unwrap();
+            assert_eq!(
+                log,
+                row["log_time_ns"].as_u64().unwrap(),
+                "{stream} row {i}"
+            );
+            let stamp = df
+                .column("header_stamp_ns")
+                .unwrap()
+                .i64()
+                .unwrap()
+                .get(i)
+                .unwrap();
+            assert_eq!(
+                stamp,
+                row["header_stamp_ns"].as_i64().unwrap(),
+                "{stream} row {i}"
+            );
+            let frame = df
+                .column("frame_id")
+                .unwrap()
+                .str()
+                .unwrap()
+                .get(i)
+                .unwrap()
+                .to_string();
+            assert_eq!(frame, row["frame_id"].as_str().unwrap());
+            for (k, val) in row.as_object().unwrap() {
+                match k.as_str() {
+                    "index" | "log_time_ns" | "header_stamp_ns" | "frame_id" | "child_frame_id" => {
+                    }
+                    "status" => assert_eq!(
+                        df.column("status").unwrap().i64().unwrap().get(i),
+                        val.as_i64()
+                    ),
+                    "service" | "position_covariance_type" => {
+                        assert_eq!(
+                            df.column(k).unwrap().u32().unwrap().get(i).map(u64::from),
+                            val.as_u64(),
+                            "{k}"
+                        )
+                    }
+                    _ if val.is_array() => {
+                        let want: Vec<f64> = val
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|x| x.as_f64().unwrap())
+                            .collect();
+                        assert_eq!(list_at(&df, k, i), want, "{stream} row {i} {k}");
+                    }
+                    _ => assert_eq!(
+                        f64_at(&df, k, i),
+                        val.as_f64().unwrap(),
+                        "{stream} row {i} {k}"
+                    ),
+                }
+            }
+        }
+    }
+    // the JSON summary agrees with the manifest
+    let streams = v["streams"].as_array().unwrap();
+    assert_eq!(streams.len(), 3);
+    assert!(streams.iter().all(|s| s["role_source"] == "guessed"));
+}
+
+#[test]
+fn reingest_is_byte_identical() {
+    let d = tempdir();
+    let bag = fixtures().join("ros1/example-lz4.bag");
+    let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
+    let a = d.path().join("a");
+    let b = d.path().join("b");
+    for out in [&a, &b] {
+        let (code, _, err) = run_text(&[
+            "ingest",
+            bag.to_str().unwrap(),
+            pcap.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+    }
+    let (ta, tb) = (tree(&a), tree(&b));
+    assert!(
+        ta.len() >= 10,
+        "{:?}",
+        ta.iter().map(|t| &t.0).collect::<Vec<_>>()
+    );
+    assert_eq!(ta, tb);
+}
+
+#[test]
+fn pcap_packets_round_trip_through_the_blob_store() {
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        pcap.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let lidar = &m["streams"]["lidar"];
+    assert_eq!(lidar["count"], 84);
+    assert_eq!(lidar["clock"], "log");
+    let df = read_table(&out.join(lidar["table"].as_str().unwrap())).unwrap();
+    let mut blobs =
+        ugvdata::store::blob::BlobReader::open(&out.join(lidar["blob"].as_str().unwrap())).unwrap();
+    // the packets, in capture order, equal the UDP payloads of the capture (Ethernet+IPv4+UDP
+    // headers are 42 bytes; a pcap record header 16; the file header 24)
+    let raw = std::fs::read(&pcap).unwrap();
+    let mut payloads = Vec::new();
+    let mut pos = 24;
+    while pos + 16 <= raw.len() {
+        let incl = u32::from_le_bytes(raw[pos + 8..pos + 12].try_into().unwrap()) as usize;
+        let frame = &raw[pos + 16..pos + 16 + incl];
+        if frame.len() == 42 + 1206 {
+            payloads.push(frame[42..].to_vec());
+        }
+        pos += 16 + incl;
+    }
+    assert_eq!(payloads.len(), 84);
+    let col = |n: &str| df.column(n).unwrap().u32().unwrap().clone();
+    let (c, o, l) = (col("blob_chunk"), col("blob_offset"), col("blob_len"));
+    for i in 0..84 {
+        let r = ugvdata::store::blob::BlobRef {
+            chunk: c.get(i).unwrap(),
+            offset: o.get(i).unwrap(),
+            len: l.get(i).unwrap(),
+        };
+        assert_eq!(blobs.get(r).unwrap(), &payloads[i][..], "packet {i}");
+        let dev = col("device_time_us").get(i).unwrap();
+        assert_eq!(
+            dev,
+            u32::from_le_bytes(payloads[i][1200..1204].try_into().unwrap())
+        );
+    }
+}
+
+#[test]
+fn failed_ingest_leaves_nothing() {
+    let d = tempdir();
+    let junk = d.path().join("junk.bag");
+    std::fs::write(&junk, b"not a bag at all").unwrap();
+    let out = d.path().join("drive");
+    let good = fixtures().join("ros1/example.bag");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        good.to_str().unwrap(),
+        junk.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("junk.bag"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(d.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("junk.bag")],
+        "nothing but the input remains"
+    );
+}
+
+#[test]
+fn existing_output_needs_force() {
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let bag = fixtures().join("ros1/example-unsorted-chunks.bag");
+    assert_eq!(
+        run_text(&[
+            "ingest",
+            bag.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap()
+        ])
+        .0,
+        0
+    );
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("already exists"), "{err}");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    assert_eq!(m["streams"]["raw_foo"]["count"], 3);
+    assert_eq!(
+        m["streams"]["raw_foo"]["out_of_order"], 1,
+        "unsorted chunks are reported"
+    );
+}
+
+#[test]
+fn truncated_bag_ingest_exits_3_and_keeps_what_was_intact() {
+    let d = tempdir();
+    let bytes = std::fs::read(fixtures().join("ros1/test1.bag")).unwrap();
+    let cut = d.path().join("test1.bag.active");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let out = d.path().join("drive");
+    let (code, v) = run_json(&[
+        "ingest",
+        cut.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 3);
+    assert_eq!(v["lossy"], true);
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    assert_eq!(m["lossy"], true);
+    assert!(!m["sources"][0]["damage"].as_array().unwrap().is_empty());
+    let imu = m["streams"]["imu"]["count"].as_u64().unwrap();
+    assert!(imu > 5000 && imu < 11865, "{imu}");
+}
+
+#[test]
+fn pipeline_roles_override_guesses_and_bad_configs_name_the_key() {
+    let d = tempdir();
+    let cfg = d.path().join("p.toml");
+    std::fs::write(&cfg, "[ingest.roles]\n\"/husky_velocity_controller/odom\" = \"wheel_odom\"\n\"/fix\" = \"ignore\"\n").unwrap();
+    let out = d.path().join("drive");
+    let bag = fixtures().join("ros1/test1.bag");
+    let (code, v) = run_json(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--pipeline",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0);
+    let names: Vec<&str> = v["streams"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, vec!["imu", "wheel_odom"]);
+    std::fs::write(&cfg, "[ingest.roles]\n\"/fix\" = \"gps\"\n").unwrap();
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--pipeline",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("gps") && err.contains("gnss") && err.contains("p.toml"),
+        "{err}"
+    );
+}
