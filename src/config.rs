@@ -184,6 +184,21 @@ mod tests {
     }
 
     #[test]
+    fn shipped_pipelines_load() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+        let mut n = 0;
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let c = PipelineConfig::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                assert!(!c.ingest.roles.is_empty(), "{}", p.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
+
+    #[test]
     fn roles_parse() {
         let c = PipelineConfig::parse(
             "[ingest.roles]\n\"/a\" = \"wheel_odom\"\n[ingest.clock]\nwheel_odom = \"log\"\n",

@@ -3,4 +3,5 @@
 mod cli;
 mod info;
 mod ingest;
+mod schemas;
 mod util;

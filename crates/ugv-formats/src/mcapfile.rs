@@ -238,12 +238,18 @@ impl McapFile {
 
     /// The MCAP profile from the header record (`ros1`, `ros2`, ... or empty).
     pub fn profile(&self) -> &str {
-        self.header.as_ref().map(|h| h.profile.as_str()).unwrap_or("")
+        self.header
+            .as_ref()
+            .map(|h| h.profile.as_str())
+            .unwrap_or("")
     }
 
     /// The writing library from the header record.
     pub fn library(&self) -> &str {
-        self.header.as_ref().map(|h| h.library.as_str()).unwrap_or("")
+        self.header
+            .as_ref()
+            .map(|h| h.library.as_str())
+            .unwrap_or("")
     }
 
     /// Number of attachment records, when known without reading the data section.
@@ -527,8 +533,10 @@ fn read_summary(buf: &[u8]) -> std::result::Result<Option<Index>, String> {
     if buf[footer_off] != op::FOOTER || le_u64(buf, footer_off + 1) != Some(20) {
         return Err(format!("no footer record at byte {footer_off}"));
     }
-    let footer = match parse_record(op::FOOTER, &buf[footer_off + RECORD_PREFIX..n - MAGIC.len()])
-    {
+    let footer = match parse_record(
+        op::FOOTER,
+        &buf[footer_off + RECORD_PREFIX..n - MAGIC.len()],
+    ) {
         Ok(Record::Footer(f)) => f,
         _ => return Err("bad footer".into()),
     };
@@ -557,8 +565,8 @@ fn read_summary(buf: &[u8]) -> std::result::Result<Option<Index>, String> {
             Frame::End => break,
             Frame::Truncated { what, .. } => return Err(format!("summary at byte {pos}: {what}")),
         };
-        let rec = parse_record(opcode, body)
-            .map_err(|e| format!("summary record at byte {pos}: {e}"))?;
+        let rec =
+            parse_record(opcode, body).map_err(|e| format!("summary record at byte {pos}: {e}"))?;
         match rec {
             Record::Schema { header, data } => add_schema(&mut ix.schemas, header, &data),
             Record::Channel(c) => {
@@ -1018,9 +1026,10 @@ fn walk(buf: &[u8], path: &Path, opts: &WalkOpts<'_>, visit: &mut Visit<'_>) -> 
                     }
                 }
                 Ok(_) => unreachable!("parse_record(CHUNK) yields a chunk"),
-                Err(e) => out
-                    .damage
-                    .push(damage(path, pos as u64, format!("bad chunk record: {e}"))),
+                Err(e) => {
+                    out.damage
+                        .push(damage(path, pos as u64, format!("bad chunk record: {e}")))
+                }
             }
         } else {
             match parse_record(opcode, body) {
@@ -1122,17 +1131,15 @@ fn decode_chunk(
             }
             scratch
         }
-        other => {
-            return ChunkResult {
-                flow: ControlFlow::Continue(()),
-                error: Some(format!(
-                    "chunk at byte {}: unsupported compression `{other}` (supported: none, lz4, zstd)",
-                    at.chunk
-                )),
-                records: 0,
-                decoded: 0,
-            }
-        }
+        other => return ChunkResult {
+            flow: ControlFlow::Continue(()),
+            error: Some(format!(
+                "chunk at byte {}: unsupported compression `{other}` (supported: none, lz4, zstd)",
+                at.chunk
+            )),
+            records: 0,
+            decoded: 0,
+        },
     };
     if complete && error.is_none() && bytes.len() as u64 != h.uncompressed_size {
         error = Some(format!(
@@ -1407,7 +1414,8 @@ impl LogReader for McapFile {
             }
         } else {
             report.scanned = true;
-            let want_chunk = |h: &records::ChunkHeader| time_ok(h.message_start_time, h.message_end_time);
+            let want_chunk =
+                |h: &records::ChunkHeader| time_ok(h.message_start_time, h.message_end_time);
             let outcome = walk(
                 buf,
                 path,
@@ -1506,7 +1514,10 @@ mod tests {
         let mut f = McapFile::from_bytes("t.mcap", full.clone()).unwrap();
         assert_eq!(f.connections().len(), 1);
         let c = &f.connections()[0];
-        assert_eq!((c.topic.as_str(), c.msg_type.as_str()), ("/chatter", "std_msgs/msg/String"));
+        assert_eq!(
+            (c.topic.as_str(), c.msg_type.as_str()),
+            ("/chatter", "std_msgs/msg/String")
+        );
         assert_eq!(c.encoding, Encoding::Cdr);
         assert_eq!(c.definition_format, DefinitionFormat::Ros2Msg);
         assert_eq!(f.profile(), "ros2");
@@ -1515,7 +1526,14 @@ mod tests {
         assert!(rep.damage.is_empty(), "{:?}", rep.damage);
         assert!(rep.scanned);
         let s = f.summary().unwrap();
-        assert_eq!(s.topics[&0], TopicStats { count: 5, first_ns: 100, last_ns: 104 });
+        assert_eq!(
+            s.topics[&0],
+            TopicStats {
+                count: 5,
+                first_ns: 100,
+                last_ns: 104
+            }
+        );
 
         // Every cut after the magic opens, reads without error, and reports damage.
         for cut in 8..full.len() - 1 {

@@ -177,9 +177,7 @@ impl BagMetadata {
 
 fn yaml_u64(v: &Value) -> Option<u64> {
     match v {
-        Value::Number(n) => n
-            .as_u64()
-            .or_else(|| n.as_i64().map(|i| i.max(0) as u64)),
+        Value::Number(n) => n.as_u64().or_else(|| n.as_i64().map(|i| i.max(0) as u64)),
         Value::String(s) => s.trim().parse().ok(),
         _ => None,
     }
@@ -201,7 +199,8 @@ pub struct Rosbag2 {
 enum Part {
     Sqlite(SqlitePart),
     Mcap {
-        file: McapFile,
+        // Boxed: an McapFile is several times the size of an sqlite part.
+        file: Box<McapFile>,
         /// McapFile connection id -> bag connection id.
         map: Vec<u32>,
     },
@@ -311,8 +310,7 @@ impl Rosbag2 {
     pub fn open_dir(dir: &Path) -> Result<Rosbag2> {
         let meta_path = dir.join("metadata.yaml");
         let metadata = if meta_path.is_file() {
-            let text =
-                std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
+            let text = std::fs::read_to_string(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
             Some(BagMetadata::parse(&meta_path, &text)?)
         } else {
             None
@@ -451,9 +449,8 @@ impl Rosbag2 {
             }
             if ros_distro.is_none() {
                 if let Part::Sqlite(p) = &part {
-                    ros_distro = p
-                        .db
-                        .query_row("SELECT ros_distro FROM schema LIMIT 1", [], |r| {
+                    ros_distro =
+                        p.db.query_row("SELECT ros_distro FROM schema LIMIT 1", [], |r| {
                             r.get::<_, String>(0)
                         })
                         .ok();
@@ -568,7 +565,10 @@ fn mcap_part(file: McapFile, merger: &mut Merger) -> Part {
             })
         })
         .collect();
-    Part::Mcap { file, map }
+    Part::Mcap {
+        file: Box::new(file),
+        map,
+    }
 }
 
 /// `file:` URI for SQLite with every byte outside the unreserved set percent-encoded, so
@@ -633,7 +633,9 @@ fn open_sqlite_part(shown: &Path, real: &Path, merger: &mut Merger) -> Result<Sq
     let mut temps = Vec::new();
     let mut real = real.to_path_buf();
     if let Some((_, page_size)) = &truncated {
-        let len = std::fs::metadata(&real).map_err(|e| Error::io(&real, e))?.len();
+        let len = std::fs::metadata(&real)
+            .map_err(|e| Error::io(&real, e))?
+            .len();
         if len % page_size != 0 {
             // SQLite rounds a partial last page up and zero-fills it, which would hand out
             // rows whose bytes are partly zeros. Read a copy cut to whole pages instead.
@@ -650,7 +652,9 @@ fn open_sqlite_part(shown: &Path, real: &Path, merger: &mut Merger) -> Result<Sq
     }
     let db = rusqlite::Connection::open_with_flags(
         sqlite_uri(&real),
-        OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_URI | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        OpenFlags::SQLITE_OPEN_READ_ONLY
+            | OpenFlags::SQLITE_OPEN_URI
+            | OpenFlags::SQLITE_OPEN_NO_MUTEX,
     )
     .map_err(|e| sql_err(shown, e))?;
     if truncated.is_some() {
@@ -840,12 +844,15 @@ impl SqlitePart {
         }
         let topic_of: HashMap<i64, u32> = ids.iter().copied().collect();
         let all_topics = ids.len() == self.topics.len();
-        let mut sql = String::from("SELECT id, topic_id, timestamp, data FROM messages WHERE id > ?1");
+        let mut sql =
+            String::from("SELECT id, topic_id, timestamp, data FROM messages WHERE id > ?1");
         if !all_topics {
             let list: Vec<String> = ids.iter().map(|(t, _)| t.to_string()).collect();
             sql.push_str(&format!(" AND topic_id IN ({})", list.join(",")));
         }
-        let start = filter.start_ns.map(|s| i64::try_from(s).unwrap_or(i64::MAX));
+        let start = filter
+            .start_ns
+            .map(|s| i64::try_from(s).unwrap_or(i64::MAX));
         let end = filter.end_ns.and_then(|e| i64::try_from(e).ok());
         if let Some(s) = start {
             sql.push_str(&format!(" AND timestamp >= {s}"));
@@ -1118,7 +1125,8 @@ mod tests {
     fn make_db3(path: &Path, n: i64, size: usize, wal: bool) {
         let db = rusqlite::Connection::open(path).unwrap();
         if wal {
-            db.query_row("PRAGMA journal_mode=WAL", [], |_| Ok(())).unwrap();
+            db.query_row("PRAGMA journal_mode=WAL", [], |_| Ok(()))
+                .unwrap();
         }
         db.execute_batch(
             "CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
@@ -1224,8 +1232,15 @@ mod tests {
         let d = tmpdir("wal");
         let p = d.join("bag_0.db3");
         make_db3(&p, 50, 100, true);
-        let before: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().path()).collect();
-        assert_eq!(before, [p.clone()], "WAL writer left side files");
+        let before: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert_eq!(
+            before,
+            std::slice::from_ref(&p),
+            "WAL writer left side files"
+        );
         let mut bag = Rosbag2::open(&p).unwrap();
         assert_eq!(bag.format(), Format::Rosbag2Sqlite3);
         assert_eq!(bag.connections().len(), 2);
@@ -1253,7 +1268,10 @@ mod tests {
         .unwrap();
         assert_eq!(n, 10);
         drop(bag);
-        let after: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().path()).collect();
+        let after: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
         assert_eq!(after, [p]);
         let _ = std::fs::remove_dir_all(&d);
     }
@@ -1287,12 +1305,23 @@ mod tests {
                             orig.binary_search(m).is_ok(),
                             "delivered a message not in the original: {:?} {:?}",
                             (m.0, m.1, m.2.len(), &m.2[..8]),
-                            orig.iter().find(|o| o.1 == m.1).map(|o| (o.0, o.1, o.2.len(), o.2[..8].to_vec()))
+                            orig.iter().find(|o| o.1 == m.1).map(|o| (
+                                o.0,
+                                o.1,
+                                o.2.len(),
+                                o.2[..8].to_vec()
+                            ))
                         );
                     }
-                    assert!(got.len() < orig.len(), "a cut file cannot hold every message");
+                    assert!(
+                        got.len() < orig.len(),
+                        "a cut file cannot hold every message"
+                    );
                     if got.len() < orig.len() {
-                        assert!(!rep.damage.is_empty(), "lost messages without damage at {frac}");
+                        assert!(
+                            !rep.damage.is_empty(),
+                            "lost messages without damage at {frac}"
+                        );
                     }
                     let _ = b.summary().unwrap();
                 }
@@ -1302,6 +1331,24 @@ mod tests {
                 }
             }
         }
+        // A page of garbage in the middle: rows on it are lost, the rest are read.
+        let mut bad = full.clone();
+        let page = 4096 * (full.len() / 4096 / 2);
+        bad[page..page + 4096].fill(0xA5);
+        let q = d.join("garbled.db3");
+        std::fs::write(&q, &bad).unwrap();
+        let mut b = Rosbag2::open_db3(&q).unwrap();
+        let (got, rep) = read_all(&mut b);
+        eprintln!(
+            "garbled page: {} of {} messages, damage {:?}",
+            got.len(),
+            orig.len(),
+            rep.damage.iter().map(|d| &d.what).collect::<Vec<_>>()
+        );
+        assert!(got.len() < orig.len() && got.len() > orig.len() / 2 + 10);
+        assert!(got.iter().all(|m| orig.binary_search(m).is_ok()));
+        assert!(!rep.damage.is_empty());
+
         std::fs::write(d.join("junk.db3"), b"definitely not sqlite").unwrap();
         assert!(Rosbag2::open_db3(&d.join("junk.db3")).is_err());
         let _ = std::fs::remove_dir_all(&d);
@@ -1324,7 +1371,11 @@ mod tests {
         // File-level zstd compression.
         let z = tmpdir("zstd2");
         let raw = std::fs::read(d.join("b_1.db3")).unwrap();
-        std::fs::write(z.join("b_1.db3.zstd"), zstd::encode_all(&raw[..], 3).unwrap()).unwrap();
+        std::fs::write(
+            z.join("b_1.db3.zstd"),
+            zstd::encode_all(&raw[..], 3).unwrap(),
+        )
+        .unwrap();
         let meta = "rosbag2_bagfile_information:
   version: 5
   storage_identifier: sqlite3
@@ -1339,7 +1390,9 @@ mod tests {
         assert_eq!(bag.summary().unwrap().compression.get("zstd"), Some(&1));
         drop(bag);
         std::fs::write(z.join("metadata.yaml"), meta.replace("FILE", "MESSAGE")).unwrap();
-        let e = Rosbag2::open(&z).err().expect("message compression is refused");
+        let e = Rosbag2::open(&z)
+            .err()
+            .expect("message compression is refused");
         assert!(e.to_string().contains("message-level compression"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
         let _ = std::fs::remove_dir_all(&z);

@@ -39,7 +39,11 @@ fn bytes(b: &[u8]) -> Value {
 }
 
 fn map<K: std::fmt::Display, V: std::fmt::Display>(m: &BTreeMap<K, V>) -> Value {
-    Value::Object(m.iter().map(|(k, v)| (k.to_string(), s(v.to_string()))).collect())
+    Value::Object(
+        m.iter()
+            .map(|(k, v)| (k.to_string(), s(v.to_string())))
+            .collect(),
+    )
 }
 
 /// A record in the conformance JSON shape: `{"type", "fields": [[name, value], ...]}` with
@@ -202,14 +206,21 @@ fn check(path: &Path) -> Result<(), String> {
     if !dump.damage.is_empty() {
         return Err(format!("damage reported: {:?}", dump.damage));
     }
-    let got: Vec<Value> = dump.records.iter().filter_map(|r| to_json(&r.record)).collect();
+    let got: Vec<Value> = dump
+        .records
+        .iter()
+        .filter_map(|r| to_json(&r.record))
+        .collect();
     if got.len() != expected.len() {
         return Err(format!(
             "{} records, expected {}:\n got {:?}\n exp {:?}",
             got.len(),
             expected.len(),
             got.iter().map(|r| r["type"].clone()).collect::<Vec<_>>(),
-            expected.iter().map(|r| r["type"].clone()).collect::<Vec<_>>()
+            expected
+                .iter()
+                .map(|r| r["type"].clone())
+                .collect::<Vec<_>>()
         ));
     }
     for (i, (g, e)) in got.iter().zip(expected).enumerate() {
@@ -261,7 +272,9 @@ fn check(path: &Path) -> Result<(), String> {
         .map(|c| (c.topic.clone(), c.msg_type.clone()))
         .collect();
     if got_conns != want_conns {
-        return Err(format!("connections {got_conns:?}, expected {want_conns:?}"));
+        return Err(format!(
+            "connections {got_conns:?}, expected {want_conns:?}"
+        ));
     }
     let mut read = Vec::new();
     let rep = f
@@ -302,7 +315,11 @@ fn check(path: &Path) -> Result<(), String> {
     }
     let summary = f.summary().map_err(|e| e.to_string())?;
     for c in &conns {
-        let times: Vec<u64> = msgs.iter().filter(|m| m.0 == c.topic).map(|m| m.1).collect();
+        let times: Vec<u64> = msgs
+            .iter()
+            .filter(|m| m.0 == c.topic)
+            .map(|m| m.1)
+            .collect();
         let st = &summary.topics[&c.id];
         let want = (
             times.len() as u64,
@@ -313,7 +330,10 @@ fn check(path: &Path) -> Result<(), String> {
             return Err(format!("summary {st:?} for {}, expected {want:?}", c.topic));
         }
     }
-    let attachments = expected.iter().filter(|r| r["type"] == "Attachment").count() as u64;
+    let attachments = expected
+        .iter()
+        .filter(|r| r["type"] == "Attachment")
+        .count() as u64;
     let metadata = expected.iter().filter(|r| r["type"] == "Metadata").count() as u64;
     if f.attachment_count().is_some_and(|n| n != attachments)
         || f.metadata_count().is_some_and(|n| n != metadata)
@@ -348,17 +368,18 @@ fn all_conformance_files_match_their_json() {
 #[test]
 fn indexed_and_summary_paths_are_used_where_the_file_allows() {
     let dir = conformance_dir();
-    let f = McapFile::open(&dir.join("TenMessages/TenMessages-ch-chx-mx-rch-rsh-st-sum.mcap"))
-        .unwrap();
+    let f =
+        McapFile::open(&dir.join("TenMessages/TenMessages-ch-chx-mx-rch-rsh-st-sum.mcap")).unwrap();
     assert!(f.is_indexed());
-    let mut f =
-        McapFile::open(&dir.join("TenMessages/TenMessages-ch-chx-mx-st-sum.mcap")).unwrap();
+    let mut f = McapFile::open(&dir.join("TenMessages/TenMessages-ch-chx-mx-st-sum.mcap")).unwrap();
     assert!(f.summary().unwrap().from_index);
     let mut f = McapFile::open(&dir.join("TenMessages/TenMessages.mcap")).unwrap();
     assert!(!f.is_indexed());
     assert!(!f.summary().unwrap().from_index);
     let rep = f
-        .read(&Filter::default(), &mut |_m: Message<'_>| ControlFlow::Continue(()))
+        .read(&Filter::default(), &mut |_m: Message<'_>| {
+            ControlFlow::Continue(())
+        })
         .unwrap();
     assert!(rep.scanned);
 }

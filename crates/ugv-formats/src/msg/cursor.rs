@@ -16,6 +16,15 @@ pub enum Flavor {
     },
 }
 
+impl Flavor {
+    /// The flavor of a message of `encoding` (for CDR, read from its encapsulation header).
+    pub fn detect(encoding: Encoding, data: &[u8]) -> crate::error::Result<Flavor> {
+        Cursor::new(encoding, data)
+            .map(|c| c.flavor())
+            .map_err(|f| f.into_error(encoding_name(encoding)))
+    }
+}
+
 /// Where a failure happened inside the message: field names and array indices, innermost last
 /// once reversed.
 #[derive(Debug)]
@@ -450,6 +459,12 @@ mod tests {
         assert_eq!(c.f64().unwrap(), 2.5);
         assert_eq!(c.remaining(), 0);
         assert_eq!(c.flavor(), Flavor::Cdr { big_endian: false });
+        assert_eq!(
+            Flavor::detect(Encoding::Cdr, &[0, 0, 0, 0]).unwrap(),
+            Flavor::Cdr { big_endian: true }
+        );
+        assert_eq!(Flavor::detect(Encoding::Ros1, &[]).unwrap(), Flavor::Ros1);
+        assert!(Flavor::detect(Encoding::Cdr, &[0]).is_err());
     }
 
     #[test]

@@ -324,12 +324,23 @@ mod tests {
         MSG: p/Inner\nuint8 tag\nfloat64 v\n";
 
     fn codec(encoding: Encoding) -> MessageCodec {
-        MessageCodec::from_definition("p/Sink", encoding, KITCHEN_SINK, DefinitionFormat::Ros1Msg).unwrap()
+        MessageCodec::from_definition("p/Sink", encoding, KITCHEN_SINK, DefinitionFormat::Ros1Msg)
+            .unwrap()
     }
 
     fn sink(w: &mut Writer, cdr: bool) -> Vec<u8> {
-        w.u8(1).u8(0xfe).u8(200).i16(-300).u16(60000).i32(-70000).u32(4_000_000_000);
-        w.i64(-5_000_000_000).raw_u64(u64::MAX).f32(1.5).f64(-2.25).string("héllo");
+        w.u8(1)
+            .u8(0xfe)
+            .u8(200)
+            .i16(-300)
+            .u16(60000)
+            .i32(-70000)
+            .u32(4_000_000_000);
+        w.i64(-5_000_000_000)
+            .raw_u64(u64::MAX)
+            .f32(1.5)
+            .f64(-2.25)
+            .string("héllo");
         w.time(1_700_000_000, 42);
         if cdr {
             w.i32(-3).u32(7);
@@ -363,12 +374,21 @@ mod tests {
             assert_eq!(g("f32"), Value::F32(1.5));
             assert_eq!(g("f64"), Value::F64(-2.25));
             assert_eq!(g("s"), Value::String("héllo".into()));
-            assert_eq!(g("t"), Value::Time { sec: 1_700_000_000, nsec: 42 });
+            assert_eq!(
+                g("t"),
+                Value::Time {
+                    sec: 1_700_000_000,
+                    nsec: 42
+                }
+            );
             let nsec = if cdr { 7 } else { -7 };
             assert_eq!(g("d"), Value::Duration { sec: -3, nsec });
             assert_eq!(g("bytes"), Value::Bytes(vec![9, 8, 7]));
             assert_eq!(g("fixed_bytes"), Value::Bytes(vec![1, 2, 3]));
-            assert_eq!(g("shorts"), Value::Array(vec![Value::I16(-1), Value::I16(2)]));
+            assert_eq!(
+                g("shorts"),
+                Value::Array(vec![Value::I16(-1), Value::I16(2)])
+            );
             assert_eq!(g("names.1"), Value::String("b".into()));
             assert_eq!(g("names.0"), Value::String("".into()));
             assert_eq!(g("inners.1.tag"), Value::U8(6));
@@ -377,7 +397,10 @@ mod tests {
             // byte is int8 in ROS1 and an octet in ROS2.
             assert_eq!(g("by"), if cdr { Value::U8(0xff) } else { Value::I8(-1) });
             assert_eq!(g("ch"), Value::U8(b'x'));
-            assert_eq!(g("signed"), Value::Array(vec![Value::I8(-128), Value::I8(1)]));
+            assert_eq!(
+                g("signed"),
+                Value::Array(vec![Value::I8(-128), Value::I8(1)])
+            );
         }
     }
 
@@ -385,7 +408,8 @@ mod tests {
     fn cdr_alignment_cases() {
         let def = "uint8 a\nfloat64 b\nuint8 c\nuint16[3] d\nstring s\nint64 e\nPt[] pts\nuint8 f\nint32 g\n\
                    ===\nMSG: p/Pt\nuint8 k\nfloat32 x\n";
-        let c = MessageCodec::from_definition("p/A", Encoding::Cdr, def, DefinitionFormat::Ros2Msg).unwrap();
+        let c = MessageCodec::from_definition("p/A", Encoding::Cdr, def, DefinitionFormat::Ros2Msg)
+            .unwrap();
         let mut d = vec![0, 1, 0, 0];
         d.push(1); // a at 0
         d.extend([0; 7]);
@@ -426,17 +450,29 @@ mod tests {
         assert!(c.decode(&data).is_ok());
         let c = MessageCodec::builtin("geometry_msgs/PoseStamped", Encoding::Ros1).unwrap();
         let mut w = Writer::ros1();
-        let data = w.header(77, 5, 6, "map").f64s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0]).done();
+        let data = w
+            .header(77, 5, 6, "map")
+            .f64s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])
+            .done();
         let v = c.decode(&data).unwrap();
         assert_eq!(v.path("header.seq"), Some(&Value::U32(77)));
-        assert_eq!(v.path("header.stamp").and_then(Value::as_nanos), Some(5_000_000_006));
+        assert_eq!(
+            v.path("header.stamp").and_then(Value::as_nanos),
+            Some(5_000_000_006)
+        );
         assert_eq!(v.path("pose.orientation.w"), Some(&Value::F64(1.0)));
         let c = MessageCodec::builtin("geometry_msgs/PoseStamped", Encoding::Cdr).unwrap();
         let mut w = Writer::cdr(false);
-        let data = w.header(0, -5, 6, "map").f64s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0]).done();
+        let data = w
+            .header(0, -5, 6, "map")
+            .f64s(&[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])
+            .done();
         let v = c.decode(&data).unwrap();
         assert!(v.path("header.seq").is_none());
-        assert_eq!(v.path("header.stamp").and_then(Value::as_nanos), Some(-4_999_999_994));
+        assert_eq!(
+            v.path("header.stamp").and_then(Value::as_nanos),
+            Some(-4_999_999_994)
+        );
         assert!(MessageCodec::builtin("nope/Nope", Encoding::Cdr).is_err());
         assert!(MessageCodec::builtin("std_msgs/Float64", Encoding::Raw).is_err());
     }
@@ -451,7 +487,11 @@ mod tests {
             let mut failures = 0;
             for at in 0..data.len().saturating_sub(3) {
                 let mut bad = data.clone();
-                let huge = if enc == Encoding::Cdr && bad[1] == 0 { [0xff, 0xff, 0xff, 0xf0] } else { [0xf0, 0xff, 0xff, 0xff] };
+                let huge = if enc == Encoding::Cdr && bad[1] == 0 {
+                    [0xff, 0xff, 0xff, 0xf0]
+                } else {
+                    [0xf0, 0xff, 0xff, 0xff]
+                };
                 bad[at..at + 4].copy_from_slice(&huge);
                 if let Err(e) = c.decode(&bad) {
                     let msg = e.to_string();
@@ -459,10 +499,16 @@ mod tests {
                     failures += 1;
                 }
             }
-            assert!(failures > 5, "{enc:?}: only {failures} corruptions detected");
+            assert!(
+                failures > 5,
+                "{enc:?}: only {failures} corruptions detected"
+            );
             for len in 0..data.len() {
                 let e = c.decode(&data[..len]);
-                assert!(matches!(e, Err(crate::Error::Decode { .. })), "{enc:?} prefix {len} decoded");
+                assert!(
+                    matches!(e, Err(crate::Error::Decode { .. })),
+                    "{enc:?} prefix {len} decoded"
+                );
             }
         }
     }
@@ -474,10 +520,17 @@ mod tests {
         let data = w.header(0, 1, 2, "velodyne").u32(u32::MAX).done();
         let e = c.decode(&data).unwrap_err();
         match &e {
-            crate::Error::Decode { msg_type, offset, detail } => {
+            crate::Error::Decode {
+                msg_type,
+                offset,
+                detail,
+            } => {
                 assert_eq!(msg_type, "velodyne_msgs/VelodyneScan");
                 assert_eq!(*offset, 28);
-                assert!(detail.contains("packets") && detail.contains("4294967295"), "{detail}");
+                assert!(
+                    detail.contains("packets") && detail.contains("4294967295"),
+                    "{detail}"
+                );
             }
             other => panic!("{other}"),
         }
@@ -499,8 +552,19 @@ mod tests {
 
     #[test]
     fn decode_dynamic_compiles_on_the_fly() {
-        let r = Registry::parse("std_msgs/Float32", "float32 data\n", DefinitionFormat::Ros1Msg).unwrap();
-        let v = decode_dynamic(&r, "std_msgs/Float32", Encoding::Ros1, &1.25f32.to_le_bytes()).unwrap();
+        let r = Registry::parse(
+            "std_msgs/Float32",
+            "float32 data\n",
+            DefinitionFormat::Ros1Msg,
+        )
+        .unwrap();
+        let v = decode_dynamic(
+            &r,
+            "std_msgs/Float32",
+            Encoding::Ros1,
+            &1.25f32.to_le_bytes(),
+        )
+        .unwrap();
         assert_eq!(v.get("data"), Some(&Value::F32(1.25)));
         assert!(decode_dynamic(&r, "std_msgs/Float32", Encoding::Other, &[]).is_err());
         assert!(decode_dynamic(&r, "std_msgs/Missing", Encoding::Ros1, &[]).is_err());
@@ -509,10 +573,15 @@ mod tests {
     #[test]
     fn empty_structs_in_huge_arrays_are_rejected() {
         let def = "E[] es\n===\nMSG: p/E\n";
-        let c = MessageCodec::from_definition("p/A", Encoding::Ros1, def, DefinitionFormat::Ros1Msg).unwrap();
+        let c =
+            MessageCodec::from_definition("p/A", Encoding::Ros1, def, DefinitionFormat::Ros1Msg)
+                .unwrap();
         assert!(c.decode(&u32::MAX.to_le_bytes()).is_err());
         let v = c.decode(&2u32.to_le_bytes()).unwrap();
-        assert_eq!(v.get("es").and_then(Value::as_array).map(<[Value]>::len), Some(2));
+        assert_eq!(
+            v.get("es").and_then(Value::as_array).map(<[Value]>::len),
+            Some(2)
+        );
         assert!(c.decode(&100_000u32.to_le_bytes()).is_err());
     }
 }

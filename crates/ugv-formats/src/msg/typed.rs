@@ -299,6 +299,9 @@ pub struct TfMessage {
 }
 
 /// A message decoded by a typed fast path.
+// Boxing the covariance-heavy variants would add an allocation per message on the hot
+// path; a Typed lives briefly on the stack, so its size is the cheaper cost.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Typed<'a> {
     /// `sensor_msgs/Image`.
@@ -589,27 +592,66 @@ mod tests {
         let quat = [0.1, -0.2, 0.3, 0.9];
         match kind {
             TypedKind::Image => {
-                w.header(3, 10, 20, "cam").u32(2).u32(3).string("rgb8").u8(0).u32(9).bytes(&[7; 18]);
+                w.header(3, 10, 20, "cam")
+                    .u32(2)
+                    .u32(3)
+                    .string("rgb8")
+                    .u8(0)
+                    .u32(9)
+                    .bytes(&[7; 18]);
             }
             TypedKind::CompressedImage => {
-                w.header(3, 10, 20, "cam").string("jpeg").bytes(&[0xff, 0xd8]);
+                w.header(3, 10, 20, "cam")
+                    .string("jpeg")
+                    .bytes(&[0xff, 0xd8]);
             }
             TypedKind::PointCloud2 => {
                 w.header(3, 10, 20, "lidar").u32(1).u32(2).u32(2);
-                w.string("x").u32(0).u8(7).u32(1).string("intensity").u32(4).u8(7).u32(1);
+                w.string("x")
+                    .u32(0)
+                    .u8(7)
+                    .u32(1)
+                    .string("intensity")
+                    .u32(4)
+                    .u8(7)
+                    .u32(1);
                 w.u8(0).u32(8).u32(16).bytes(&[1; 16]).u8(1);
             }
             TypedKind::Imu => {
-                w.header(3, 10, 20, "imu").f64s(&quat).f64s(&COV9).f64s(&[1.0, 2.0, 3.0]).f64s(&COV9);
+                w.header(3, 10, 20, "imu")
+                    .f64s(&quat)
+                    .f64s(&COV9)
+                    .f64s(&[1.0, 2.0, 3.0])
+                    .f64s(&COV9);
                 w.f64s(&[4.0, 5.0, 6.0]).f64s(&COV9);
             }
             TypedKind::CameraInfo => {
-                w.header(3, 10, 20, "cam").u32(480).u32(640).string("plumb_bob");
-                w.u32(5).f64s(&[0.1, 0.2, 0.3, 0.4, 0.5]).f64s(&COV9).f64s(&COV9);
-                w.f64s(&[1.0; 12]).u32(1).u32(2).u32(0).u32(0).u32(0).u32(0).u8(0);
+                w.header(3, 10, 20, "cam")
+                    .u32(480)
+                    .u32(640)
+                    .string("plumb_bob");
+                w.u32(5)
+                    .f64s(&[0.1, 0.2, 0.3, 0.4, 0.5])
+                    .f64s(&COV9)
+                    .f64s(&COV9);
+                w.f64s(&[1.0; 12])
+                    .u32(1)
+                    .u32(2)
+                    .u32(0)
+                    .u32(0)
+                    .u32(0)
+                    .u32(0)
+                    .u8(0);
             }
             TypedKind::NavSatFix => {
-                w.header(3, 10, 20, "gps").u8(0xff).u16(1).f64(48.1).f64(11.5).f64(520.0).f64s(&COV9).u8(2);
+                w.header(3, 10, 20, "gps")
+                    .u8(0xff)
+                    .u16(1)
+                    .f64(48.1)
+                    .f64(11.5)
+                    .f64(520.0)
+                    .f64s(&COV9)
+                    .u8(2);
             }
             TypedKind::VelodyneScan => {
                 w.header(3, 10, 20, "velodyne").u32(2);
@@ -619,25 +661,42 @@ mod tests {
                 w.buf.extend_from_slice(&[0xbb; 1206]);
             }
             TypedKind::Odometry => {
-                w.header(3, 10, 20, "odom").string("base_link").f64s(&[1.0, 2.0, 3.0]).f64s(&quat);
-                w.f64s(&cov36()).f64s(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.1]).f64s(&cov36());
+                w.header(3, 10, 20, "odom")
+                    .string("base_link")
+                    .f64s(&[1.0, 2.0, 3.0])
+                    .f64s(&quat);
+                w.f64s(&cov36())
+                    .f64s(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.1])
+                    .f64s(&cov36());
             }
             TypedKind::PoseStamped => {
-                w.header(3, 10, 20, "map").f64s(&[1.0, 2.0, 3.0]).f64s(&quat);
+                w.header(3, 10, 20, "map")
+                    .f64s(&[1.0, 2.0, 3.0])
+                    .f64s(&quat);
             }
             TypedKind::PoseWithCovarianceStamped => {
-                w.header(3, 10, 20, "map").f64s(&[1.0, 2.0, 3.0]).f64s(&quat).f64s(&cov36());
+                w.header(3, 10, 20, "map")
+                    .f64s(&[1.0, 2.0, 3.0])
+                    .f64s(&quat)
+                    .f64s(&cov36());
             }
             TypedKind::Twist => {
                 w.f64s(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
             }
             TypedKind::TwistStamped => {
-                w.header(3, 10, 20, "base").f64s(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+                w.header(3, 10, 20, "base")
+                    .f64s(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
             }
             TypedKind::Tf => {
                 w.u32(2);
-                w.header(1, 10, 20, "map").string("odom").f64s(&[1.0, 2.0, 3.0]).f64s(&quat);
-                w.header(2, 11, 21, "odom").string("").f64s(&[4.0, 5.0, 6.0]).f64s(&quat);
+                w.header(1, 10, 20, "map")
+                    .string("odom")
+                    .f64s(&[1.0, 2.0, 3.0])
+                    .f64s(&quat);
+                w.header(2, 11, 21, "odom")
+                    .string("")
+                    .f64s(&[4.0, 5.0, 6.0])
+                    .f64s(&quat);
             }
             TypedKind::Float32 => {
                 w.f32(-1.5);
@@ -657,7 +716,9 @@ mod tests {
     fn velodyne_scan_all_flavors_borrow_packets() {
         for (enc, new) in flavors() {
             let data = sample(TypedKind::VelodyneScan, &mut new());
-            let Typed::VelodyneScan(scan) = decode_typed(TypedKind::VelodyneScan, enc, &data).unwrap() else {
+            let Typed::VelodyneScan(scan) =
+                decode_typed(TypedKind::VelodyneScan, enc, &data).unwrap()
+            else {
                 panic!()
             };
             let ros1 = enc == Encoding::Ros1;
@@ -670,10 +731,19 @@ mod tests {
             assert_eq!(scan.packets[1].data, &[0xbb; 1206][..]);
             let lo = data.as_ptr() as usize;
             let p = scan.packets[1].data.as_ptr() as usize;
-            assert!(p >= lo && p < lo + data.len(), "packet data must borrow the message");
-            let v = MessageCodec::builtin("velodyne_msgs/VelodyneScan", enc).unwrap().decode(&data).unwrap();
+            assert!(
+                p >= lo && p < lo + data.len(),
+                "packet data must borrow the message"
+            );
+            let v = MessageCodec::builtin("velodyne_msgs/VelodyneScan", enc)
+                .unwrap()
+                .decode(&data)
+                .unwrap();
             assert_eq!(stamp(&v, "packets.1.stamp"), 12_000_000_002);
-            assert_eq!(v.path("packets.1.data").and_then(Value::as_bytes), Some(&[0xbb; 1206][..]));
+            assert_eq!(
+                v.path("packets.1.data").and_then(Value::as_bytes),
+                Some(&[0xbb; 1206][..])
+            );
         }
     }
 
@@ -682,13 +752,23 @@ mod tests {
         for (enc, new) in flavors() {
             for kind in TypedKind::ALL {
                 let data = sample(kind, &mut new());
-                let typed = decode_typed(kind, enc, &data).unwrap_or_else(|e| panic!("{kind:?} {enc:?}: {e}"));
+                let typed = decode_typed(kind, enc, &data)
+                    .unwrap_or_else(|e| panic!("{kind:?} {enc:?}: {e}"));
                 assert_eq!(typed.kind(), kind);
-                let v = MessageCodec::builtin(kind.name(), enc).unwrap().decode(&data).unwrap();
+                let v = MessageCodec::builtin(kind.name(), enc)
+                    .unwrap()
+                    .decode(&data)
+                    .unwrap();
                 if let Some(h) = typed.header() {
                     assert_eq!(h.stamp_ns, stamp(&v, "header.stamp"), "{kind:?}");
-                    assert_eq!(Some(h.frame_id.as_str()), v.path("header.frame_id").and_then(Value::as_str));
-                    assert_eq!(h.seq.map(u64::from), v.path("header.seq").and_then(Value::as_u64));
+                    assert_eq!(
+                        Some(h.frame_id.as_str()),
+                        v.path("header.frame_id").and_then(Value::as_str)
+                    );
+                    assert_eq!(
+                        h.seq.map(u64::from),
+                        v.path("header.seq").and_then(Value::as_u64)
+                    );
                 }
             }
         }
@@ -698,45 +778,83 @@ mod tests {
     fn field_values_of_selected_kinds() {
         for (enc, new) in flavors() {
             let d = sample(TypedKind::PointCloud2, &mut new());
-            let Ok(Typed::PointCloud2(pc)) = decode_typed(TypedKind::PointCloud2, enc, &d) else { panic!() };
-            assert_eq!((pc.height, pc.width, pc.point_step, pc.row_step), (1, 2, 8, 16));
+            let Ok(Typed::PointCloud2(pc)) = decode_typed(TypedKind::PointCloud2, enc, &d) else {
+                panic!()
+            };
+            assert_eq!(
+                (pc.height, pc.width, pc.point_step, pc.row_step),
+                (1, 2, 8, 16)
+            );
             assert_eq!(pc.fields[1].name, "intensity");
-            assert_eq!((pc.fields[1].offset, pc.fields[1].datatype, pc.fields[1].count), (4, 7, 1));
+            assert_eq!(
+                (
+                    pc.fields[1].offset,
+                    pc.fields[1].datatype,
+                    pc.fields[1].count
+                ),
+                (4, 7, 1)
+            );
             assert!(!pc.is_bigendian && pc.is_dense);
             assert_eq!(pc.data, &[1; 16][..]);
 
             let d = sample(TypedKind::CameraInfo, &mut new());
-            let Ok(Typed::CameraInfo(ci)) = decode_typed(TypedKind::CameraInfo, enc, &d) else { panic!() };
+            let Ok(Typed::CameraInfo(ci)) = decode_typed(TypedKind::CameraInfo, enc, &d) else {
+                panic!()
+            };
             assert_eq!(ci.d, [0.1, 0.2, 0.3, 0.4, 0.5]);
             assert_eq!((ci.k, ci.r, ci.p), (COV9, COV9, [1.0; 12]));
-            assert_eq!((ci.binning_x, ci.binning_y, ci.distortion_model.as_str()), (1, 2, "plumb_bob"));
+            assert_eq!(
+                (ci.binning_x, ci.binning_y, ci.distortion_model.as_str()),
+                (1, 2, "plumb_bob")
+            );
 
             let d = sample(TypedKind::NavSatFix, &mut new());
-            let Ok(Typed::NavSatFix(f)) = decode_typed(TypedKind::NavSatFix, enc, &d) else { panic!() };
-            assert_eq!((f.status, f.service, f.latitude, f.position_covariance_type), (-1, 1, 48.1, 2));
+            let Ok(Typed::NavSatFix(f)) = decode_typed(TypedKind::NavSatFix, enc, &d) else {
+                panic!()
+            };
+            assert_eq!(
+                (f.status, f.service, f.latitude, f.position_covariance_type),
+                (-1, 1, 48.1, 2)
+            );
 
             let d = sample(TypedKind::Tf, &mut new());
-            let Ok(Typed::Tf(tf)) = decode_typed(TypedKind::Tf, enc, &d) else { panic!() };
+            let Ok(Typed::Tf(tf)) = decode_typed(TypedKind::Tf, enc, &d) else {
+                panic!()
+            };
             assert_eq!(tf.transforms.len(), 2);
             assert_eq!(tf.transforms[1].child_frame_id, "");
-            assert_eq!(tf.transforms[1].translation, Vector3 { x: 4.0, y: 5.0, z: 6.0 });
+            assert_eq!(
+                tf.transforms[1].translation,
+                Vector3 {
+                    x: 4.0,
+                    y: 5.0,
+                    z: 6.0
+                }
+            );
             assert_eq!(tf.transforms[0].rotation.w, 0.9);
 
             let d = sample(TypedKind::Odometry, &mut new());
-            let Ok(Typed::Odometry(o)) = decode_typed(TypedKind::Odometry, enc, &d) else { panic!() };
+            let Ok(Typed::Odometry(o)) = decode_typed(TypedKind::Odometry, enc, &d) else {
+                panic!()
+            };
             assert_eq!(o.pose_covariance, cov36());
             assert_eq!(o.twist.angular.z, 0.1);
             assert_eq!(o.child_frame_id, "base_link");
 
             let d = sample(TypedKind::Float64, &mut new());
-            assert_eq!(decode_typed(TypedKind::Float64, enc, &d).unwrap(), Typed::Float64(2.5e300));
+            assert_eq!(
+                decode_typed(TypedKind::Float64, enc, &d).unwrap(),
+                Typed::Float64(2.5e300)
+            );
         }
     }
 
     #[test]
     fn raw_and_other_encodings_are_errors() {
         for enc in [Encoding::Raw, Encoding::Other] {
-            let e = decode_typed(TypedKind::Float64, enc, &[0; 8]).unwrap_err().to_string();
+            let e = decode_typed(TypedKind::Float64, enc, &[0; 8])
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("std_msgs/Float64"), "{e}");
         }
     }
@@ -747,7 +865,10 @@ mod tests {
             for kind in TypedKind::ALL {
                 let data = sample(kind, &mut new());
                 for len in 0..data.len() {
-                    assert!(decode_typed(kind, enc, &data[..len]).is_err(), "{kind:?} {enc:?} prefix {len}");
+                    assert!(
+                        decode_typed(kind, enc, &data[..len]).is_err(),
+                        "{kind:?} {enc:?} prefix {len}"
+                    );
                 }
                 for at in 0..data.len().saturating_sub(3) {
                     let mut bad = data.clone();

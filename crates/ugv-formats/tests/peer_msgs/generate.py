@@ -14,11 +14,11 @@ decoders and compares. Run from the repository root:
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import json
 from pathlib import Path
 
 import numpy as np
-import rosbags
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 OUT = Path(__file__).with_name('messages.json')
@@ -241,16 +241,18 @@ class Builder:
             d=self.t('builtin_interfaces/msg/Duration')(sec=-3, nanosec=250))
 
 
-def to_json(v):
-    """A message as plain JSON: structs as objects (field order kept), uint8 arrays as hex."""
+def to_json(ts, v):
+    """A message as plain JSON: structs as objects of their serialized fields (constants
+    left out, order kept), uint8 arrays as hex."""
     if dataclasses.is_dataclass(v):
-        return {f.name: to_json(getattr(v, f.name)) for f in dataclasses.fields(v) if f.name != '__msgtype__'}
+        names = [name for name, _ in ts.fielddefs[v.__msgtype__][1]]
+        return {name: to_json(ts, getattr(v, name)) for name in names}
     if isinstance(v, np.ndarray):
         if v.dtype == np.uint8:
             return {'$bytes': v.tobytes().hex()}
         return v.tolist()
     if isinstance(v, (list, tuple)):
-        return [to_json(x) for x in v]
+        return [to_json(ts, x) for x in v]
     if isinstance(v, np.generic):
         return v.item()
     return v
@@ -287,11 +289,11 @@ def main():
                     'definition': definition,
                     'md5sum': md5,
                     'data_hex': data.hex(),
-                    'expected': to_json(back),
+                    'expected': to_json(ts, back),
                 })
     doc = {
         'generator': 'crates/ugv-formats/tests/peer_msgs/generate.py',
-        'peer': f'rosbags {rosbags.__version__}' if hasattr(rosbags, '__version__') else 'rosbags',
+        'peer': f'rosbags {importlib.metadata.version("rosbags")}',
         'cases': cases,
     }
     OUT.write_text(json.dumps(doc, indent=1, ensure_ascii=False) + '\n')

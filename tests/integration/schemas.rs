@@ -1,0 +1,82 @@
+//! Every JSON file and `--json` output ugvdata writes validates against its schema in schemas/.
+
+use crate::util::*;
+
+fn validator(name: &str) -> jsonschema::Validator {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("schemas")
+        .join(name);
+    let schema: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    jsonschema::validator_for(&schema)
+        .unwrap_or_else(|e| panic!("{name} is not a valid schema: {e}"))
+}
+
+fn assert_valid(v: &jsonschema::Validator, doc: &serde_json::Value, what: &str) {
+    let errors: Vec<String> = v
+        .iter_errors(doc)
+        .map(|e| format!("{} at {}", e, e.instance_path))
+        .collect();
+    assert!(errors.is_empty(), "{what}: {errors:#?}");
+}
+
+#[test]
+fn drive_manifests_validate() {
+    let v = validator("drive-manifest.schema.json");
+    let d = tempdir();
+    let cases: &[&[&str]] = &[
+        &["ros1/test1.bag", "pcap/my.pcap"],
+        &["ros1/embag-test.bag"],
+        &["ros1/example.bag"],
+        &["ros1/no-messages.bag"],
+    ];
+    for (i, inputs) in cases.iter().enumerate() {
+        let out = d.path().join(format!("d{i}"));
+        let mut args: Vec<String> = vec!["ingest".into()];
+        args.extend(
+            inputs
+                .iter()
+                .map(|p| fixtures().join(p).display().to_string()),
+        );
+        args.extend(["--out".into(), out.display().to_string()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (code, _, err) = run_text(&args);
+        assert!(code == 0 || code == 3, "{inputs:?}: {err}");
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+        assert_valid(&v, &m, &format!("{inputs:?}"));
+    }
+}
+
+#[test]
+fn info_json_validates() {
+    let v = validator("info.schema.json");
+    for f in [
+        "ros1/test1.bag",
+        "ros1/no-messages.bag",
+        "pcap/my.pcap",
+        "pcap/velodyne_example.pcap",
+    ] {
+        let p = fixtures().join(f);
+        let (_, doc) = run_json(&["info", p.to_str().unwrap(), "--json"]);
+        assert_valid(&v, &doc, f);
+    }
+}
+
+#[test]
+fn a_wrong_manifest_is_rejected() {
+    // the schema is strict enough to catch a renamed or mistyped field
+    let v = validator("drive-manifest.schema.json");
+    let d = tempdir();
+    let out = d.path().join("d");
+    run_text(&[
+        "ingest",
+        fixtures().join("ros1/test2.bag").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    m["streams"]["imu"]["count"] = serde_json::json!("many");
+    assert!(!v.is_valid(&m));
+}
