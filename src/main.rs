@@ -39,7 +39,7 @@ ugvdata info capture.pcap --scan        # read every record: gaps, disorder, dam
 Indexed files (bags with an index, MCAP with a summary) are summarised from the index alone; \
 files without one are scanned. Exit 3 when damage was found.")]
     Info {
-        /// A log file, a rosbag2 directory or its metadata.yaml.
+        /// A log file, a rosbag2 directory or its metadata.yaml, or a drive store.
         path: PathBuf,
         /// Print a machine-readable JSON summary.
         #[arg(long)]
@@ -128,9 +128,38 @@ fn progress(enabled: bool, what: &str) -> ProgressBar {
     bar
 }
 
+/// `info` on a drive store: the manifest's streams.
+fn drive_info(dir: &std::path::Path, json: bool) -> anyhow::Result<i32> {
+    let p = dir.join("drive.json");
+    let text = fs_err::read_to_string(&p)?;
+    let m: ugvdata::store::manifest::DriveManifest =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a drive manifest", p.display()))?;
+    if json {
+        print_out(&(serde_json::to_string_pretty(&m)? + "\n"))?;
+    } else {
+        let mut s = format!("drive store: {}\ninputs hash: {}\n", dir.display(), m.inputs_hash);
+        for src in &m.sources {
+            s += &format!("source:      {} ({}, {} messages)\n", src.path, src.format, src.messages);
+        }
+        s += "streams:\n";
+        for (name, st) in &m.streams {
+            let rate = st.rate_hz.map(|r| format!("{r:8.2} Hz")).unwrap_or_default();
+            s += &format!("  {name:20} {:>8} msgs {rate}  {} [{}] clock {}\n", st.count, st.topic, st.kind, st.clock);
+        }
+        for p in &m.problems {
+            s += &format!("problem: {p}\n");
+        }
+        print_out(&s)?;
+    }
+    Ok(if m.lossy { exit::DATA_LOSS } else { exit::OK })
+}
+
 fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Info { path, json, scan } => {
+            if info::is_drive_store(&path) {
+                return drive_info(&path, json);
+            }
             let report =
                 info::info(&path, scan).with_context(|| format!("reading {}", path.display()))?;
             if json {

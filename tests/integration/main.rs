@@ -2,6 +2,7 @@
 
 mod cli;
 mod info;
+mod peer_written;
 mod ingest;
 mod schemas;
 mod util;

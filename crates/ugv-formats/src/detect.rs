@@ -155,12 +155,8 @@ pub fn open(path: &Path) -> Result<Box<dyn LogReader>> {
         Format::Ros1Bag => Box::new(crate::ros1bag::Ros1Bag::open(path)?),
         Format::Pcap | Format::Pcapng => Box::new(crate::pcap::PcapFile::open(path)?),
         Format::Mcap => Box::new(crate::mcapfile::McapFile::open(path)?),
-        // OPEN-WIRING: rosbag2 is plugged in when it lands.
-        other => {
-            return Err(Error::UnknownFormat {
-                path: path.to_path_buf(),
-                magic: format!("{} reader not wired yet", other.name()),
-            })
+        Format::Rosbag2Sqlite3 | Format::Rosbag2Mcap => {
+            Box::new(crate::rosbag2::Rosbag2::open(path)?)
         }
     })
 }

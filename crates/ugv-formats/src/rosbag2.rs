@@ -197,9 +197,9 @@ pub struct Rosbag2 {
 }
 
 enum Part {
-    Sqlite(SqlitePart),
+    // Both boxed: parts are large and of very different sizes.
+    Sqlite(Box<SqlitePart>),
     Mcap {
-        // Boxed: an McapFile is several times the size of an sqlite part.
         file: Box<McapFile>,
         /// McapFile connection id -> bag connection id.
         map: Vec<u32>,
@@ -404,7 +404,7 @@ impl Rosbag2 {
                     let tmp = decompress_to_temp(f, &inner)?;
                     let mut part = open_sqlite_part(f, &tmp.0, &mut merger)?;
                     part._temp.push(tmp);
-                    (Part::Sqlite(part), Format::Rosbag2Sqlite3, true)
+                    (Part::Sqlite(Box::new(part)), Format::Rosbag2Sqlite3, true)
                 } else {
                     let bytes = zstd::stream::decode_all(
                         std::fs::File::open(f).map_err(|e| Error::io(f, e))?,
@@ -420,7 +420,7 @@ impl Rosbag2 {
                 }
             } else if head.starts_with(SQLITE_MAGIC) {
                 let part = open_sqlite_part(f, f, &mut merger)?;
-                (Part::Sqlite(part), Format::Rosbag2Sqlite3, false)
+                (Part::Sqlite(Box::new(part)), Format::Rosbag2Sqlite3, false)
             } else if head.starts_with(mcap::MAGIC) {
                 let file = McapFile::open(f)?;
                 (mcap_part(file, &mut merger), Format::Rosbag2Mcap, false)

@@ -409,7 +409,10 @@ impl<'a> Cursor<'a> {
     /// A dynamic `float64[]`.
     pub(crate) fn f64_vec(&mut self) -> R<Vec<f64>> {
         let n = self.seq_len(8, "float64[]")?;
-        self.align(8)?;
+        // CDR pads before the first element only: an empty sequence has no padding.
+        if n > 0 {
+            self.align(8)?;
+        }
         let bytes = self.take(n * 8, "float64[]")?;
         let big = self.big;
         Ok(bytes

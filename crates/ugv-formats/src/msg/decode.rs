@@ -246,10 +246,6 @@ impl Plan {
             return Ok(Value::Bytes(c.take(n, "byte array")?.to_vec()));
         }
         c.check_count(n, f.elem_min, elem_name(f.elem))?;
-        if let Elem::Prim(p) = f.elem {
-            // One alignment for the whole run: after the first, each element stays aligned.
-            c.align(p.min_size().min(8))?;
-        }
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
             out.push(self.decode_elem(f.elem, c).map_err(|e| e.at_index(i))?);
@@ -534,6 +530,19 @@ mod tests {
             }
             other => panic!("{other}"),
         }
+    }
+
+    #[test]
+    fn error_names_the_field_path() {
+        let c = MessageCodec::builtin("velodyne_msgs/VelodyneScan", Encoding::Ros1).unwrap();
+        let mut w = Writer::ros1();
+        w.header(1, 2, 3, "v").u32(2).time(4, 5);
+        w.buf.extend_from_slice(&[0; 1206]);
+        w.time(6, 7);
+        w.buf.extend_from_slice(&[0; 100]);
+        let e = c.decode(&w.done()).unwrap_err().to_string();
+        assert!(e.contains("field `packets[1].data`"), "{e}");
+        assert!(e.contains("velodyne_msgs/VelodyneScan") && e.contains("at byte 1237"), "{e}");
     }
 
     #[test]

@@ -185,13 +185,14 @@ impl Value {
         })
     }
 
-    /// A time or duration as signed nanoseconds.
+    /// A time or duration as signed nanoseconds (`None` on overflow).
     pub fn as_nanos(&self) -> Option<i64> {
-        match *self {
-            Value::Time { sec, nsec } => Some(sec * 1_000_000_000 + nsec as i64),
-            Value::Duration { sec, nsec } => Some(sec * 1_000_000_000 + nsec),
-            _ => None,
-        }
+        let (sec, nsec) = match *self {
+            Value::Time { sec, nsec } => (sec, nsec as i64),
+            Value::Duration { sec, nsec } => (sec, nsec),
+            _ => return None,
+        };
+        sec.checked_mul(1_000_000_000)?.checked_add(nsec)
     }
 }
 

@@ -44,6 +44,9 @@ byte b
 char c
 int8 i8
 uint8 u8
+time[2] stamps
+float64[] empty_doubles
+uint8 after_empty
 int16 i16
 uint16 u16
 int32 i32
@@ -75,6 +78,9 @@ byte b
 char c
 int8 i8 -5
 uint8 u8
+builtin_interfaces/Time[2] stamps
+float64[] empty_doubles
+uint8 after_empty
 int16 i16
 uint16 u16
 int32 i32
@@ -231,7 +237,9 @@ class Builder:
         inner = self.t('ugv_test/msg/Inner')
         mk = lambda k: inner(tag=k, value=k * 0.5, label=f'inner{k}', ids=np.array([k, -k, 2**40], dtype=np.int64))  # noqa: E731
         return self.t('ugv_test/msg/Everything')(
-            header=self.header('everything'), flag=True, b=100, c=ord('x'), i8=-128, u8=255, i16=-32768,
+            header=self.header('everything'), flag=True, b=100, c=ord('x'), i8=-128, u8=255,
+            stamps=[self.time(1, 2), self.time(3, 999_999_999)], empty_doubles=np.zeros(0, dtype=np.float64),
+            after_empty=77, i16=-32768,
             u16=65535, i32=-2_000_000_000, u32=4_000_000_000, i64=-(2**62), u64=2**64 - 1, f32=0.15625,
             f64=-1e-300, s='', blob=np.array([1, 2, 3], dtype=np.uint8),
             fixed_blob=np.array([9, 8, 7, 6], dtype=np.uint8), shorts=np.array([-1, 0, 1], dtype=np.int16),
