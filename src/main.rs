@@ -66,6 +66,9 @@ into place when complete. Exit 3 when damaged input lost data (everything intact
         /// Pipeline config whose [ingest] section maps topics to roles.
         #[arg(long)]
         pipeline: Option<PathBuf>,
+        /// Only ingest this topic (repeatable); other topics are listed as skipped.
+        #[arg(long = "topic", value_name = "TOPIC")]
+        topics: Vec<String>,
         /// Replace an existing drive directory.
         #[arg(long)]
         force: bool,
@@ -177,6 +180,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
             inputs,
             out,
             pipeline,
+            topics,
             force,
             json,
         } => {
@@ -190,6 +194,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
                     inputs: &inputs,
                     out: &out,
                     config: &config.ingest,
+                    topics: (!topics.is_empty()).then_some(topics.as_slice()),
                     force,
                 },
                 &bar,

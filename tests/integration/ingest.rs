@@ -335,3 +335,63 @@ fn pipeline_roles_override_guesses_and_bad_configs_name_the_key() {
         "{err}"
     );
 }
+
+#[test]
+fn gpl_logs_from_shared_ingest_with_their_counts() {
+    // evo's files are GPL-3.0, so they stay in ../shared and are read from there when present
+    let Some(shared) = shared() else { return };
+    let d = tempdir();
+    let cases = [
+        (
+            "ros2-bag/evo/nav2_turtlebot.mcap",
+            vec![
+                ("odom", 2639),
+                ("tf", 5422),
+                ("tf_static", 1),
+                ("ground_truth", 135),
+            ],
+        ),
+        (
+            "ros2-bag/evo/tf_example",
+            vec![("tf", 517), ("tf_static", 1)],
+        ),
+        (
+            "ros1-bag/evo/tf_example.bag",
+            vec![("tf", 517), ("tf_static", 1)],
+        ),
+        ("ros1-bag/imu_tools/sparkfun_razor.bag", vec![("imu", 2144)]),
+    ];
+    for (i, (input, streams)) in cases.iter().enumerate() {
+        let out = d.path().join(format!("d{i}"));
+        let (code, v) = run_json(&[
+            "ingest",
+            shared.join(input).to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{input}: {v}");
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+        for (name, n) in streams {
+            assert_eq!(m["streams"][name]["count"], *n, "{input} {name}");
+            assert_eq!(m["streams"][name]["decode_errors"], 0, "{input} {name}");
+        }
+    }
+    // the same TF log as ROS1 bag and as rosbag2 gives the same transforms
+    let a = read_table(&d.path().join("d1/tables/tf.parquet")).unwrap();
+    let b = read_table(&d.path().join("d2/tables/tf.parquet")).unwrap();
+    for col in [
+        "header_stamp_ns",
+        "frame_id",
+        "child_frame_id",
+        "x",
+        "y",
+        "qw",
+    ] {
+        assert!(
+            a.column(col).unwrap().equals(b.column(col).unwrap()),
+            "{col}"
+        );
+    }
+}

@@ -2,7 +2,7 @@
 
 mod cli;
 mod info;
-mod peer_written;
 mod ingest;
+mod peer_written;
 mod schemas;
 mod util;

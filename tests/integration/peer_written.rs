@@ -2,7 +2,6 @@
 //! ingests to byte-identical tables and blobs, holding the values the peers wrote
 //! (`fixtures/peer-written/expected.json`, from `generate.py`).
 
-use polars::prelude::*;
 use ugvdata::store::table::read_table;
 
 use crate::util::*;

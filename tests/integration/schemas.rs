@@ -68,14 +68,31 @@ fn ingest_json_and_drive_info_validate() {
     let d = tempdir();
     let out = d.path().join("d");
     let bag = fixtures().join("ros1/test2.bag");
-    let (code, doc) = run_json(&["ingest", bag.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
+    let (code, doc) = run_json(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(code, 0);
-    assert_valid(&validator("ingest-summary.schema.json"), &doc, "ingest --json");
+    assert_valid(
+        &validator("ingest-summary.schema.json"),
+        &doc,
+        "ingest --json",
+    );
     let (code, doc) = run_json(&["info", out.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0);
-    assert_valid(&validator("drive-manifest.schema.json"), &doc, "info <drive> --json");
+    assert_valid(
+        &validator("drive-manifest.schema.json"),
+        &doc,
+        "info <drive> --json",
+    );
     let (_, text, _) = run_text(&["info", out.to_str().unwrap()]);
-    assert!(text.contains("/jackal_velocity_controller/odom") && text.contains("3060"), "{text}");
+    assert!(
+        text.contains("/jackal_velocity_controller/odom") && text.contains("3060"),
+        "{text}"
+    );
 }
 
 #[test]

@@ -128,7 +128,7 @@ pub(crate) fn storage_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "db3" || x == "mcap"))
         .collect();
-    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    files.sort_by_key(|p| natural_key(p));
     Ok(files)
 }
 
@@ -172,7 +172,7 @@ mod tests {
             PathBuf::from("b_2.mcap"),
             PathBuf::from("b_0.mcap"),
         ];
-        v.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+        v.sort_by_key(|p| natural_key(p));
         assert_eq!(
             v,
             vec![

@@ -55,6 +55,9 @@ struct ChunkInfo {
     counts: Vec<(u32, u32)>,
 }
 
+/// Receives (bag connection id, time, payload) of each message record.
+type RawSink<'s> = dyn FnMut(u32, u64, Cow<'_, [u8]>) -> ControlFlow<()> + 's;
+
 /// One framed record: header bytes, data bytes, and where the next record starts.
 struct Record<'a> {
     header: &'a [u8],
@@ -470,12 +473,12 @@ impl Ros1Bag {
     /// Walks every record from the start, decompressing chunks, and calls `on_msg` with
     /// (bag connection id, time, payload) for each message record. Stops at the first
     /// framing damage, which is recorded.
-    fn scan<'s>(
-        &'s self,
+    fn scan(
+        &self,
         conns: &mut BTreeMap<u32, Connection>,
         compression: &mut BTreeMap<String, u64>,
         damage: &mut Vec<Damage>,
-        on_msg: &mut dyn FnMut(u32, u64, Cow<'_, [u8]>) -> ControlFlow<()>,
+        on_msg: &mut RawSink<'_>,
     ) -> Result<()> {
         let buf: &[u8] = &self.map;
         let mut pos = MAGIC.len();
@@ -555,7 +558,7 @@ impl Ros1Bag {
         &self,
         bytes: &[u8],
         mut conns: Option<&mut BTreeMap<u32, Connection>>,
-        on_msg: &mut dyn FnMut(u32, u64, Cow<'_, [u8]>) -> ControlFlow<()>,
+        on_msg: &mut RawSink<'_>,
     ) -> InnerResult {
         let mut p = 0usize;
         loop {

@@ -316,9 +316,11 @@ impl Rosbag2 {
             None
         };
         let files: Vec<PathBuf> = match &metadata {
-            Some(md) if !md.relative_file_paths.is_empty() => {
-                md.relative_file_paths.iter().map(|p| dir.join(p)).collect()
-            }
+            Some(md) if !md.relative_file_paths.is_empty() => md
+                .relative_file_paths
+                .iter()
+                .map(|p| resolve_file(dir, p))
+                .collect(),
             _ => {
                 let mut v = Vec::new();
                 for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
@@ -491,6 +493,24 @@ impl Rosbag2 {
     pub fn ros_distro(&self) -> Option<&str> {
         self.ros_distro.as_deref()
     }
+}
+
+/// Where a `relative_file_paths` entry is. Bags before metadata v4 list paths relative to
+/// the bag's parent directory (`bag/bag_0.db3`), as rosbag2's own reader allows for; a bag
+/// copied flat keeps only the file name. The first candidate that exists wins.
+fn resolve_file(dir: &Path, rel: &str) -> PathBuf {
+    let direct = dir.join(rel);
+    let mut candidates = vec![direct.clone()];
+    if let Some(parent) = dir.parent() {
+        candidates.push(parent.join(rel));
+    }
+    if let Some(name) = Path::new(rel).file_name() {
+        candidates.push(dir.join(name));
+    }
+    candidates
+        .into_iter()
+        .find(|p| p.is_file())
+        .unwrap_or(direct)
 }
 
 fn read_head(f: &Path) -> Result<Vec<u8>> {
@@ -1140,6 +1160,8 @@ mod tests {
              CREATE INDEX timestamp_idx ON messages (timestamp ASC);",
         )
         .unwrap();
+        // One transaction: per-row commits would fsync hundreds of times.
+        db.execute_batch("BEGIN").unwrap();
         for i in 1..=n {
             let data: Vec<u8> = (0..size).map(|k| (k as i64 * 31 + i) as u8).collect();
             db.execute(
@@ -1148,6 +1170,7 @@ mod tests {
             )
             .unwrap();
         }
+        db.execute_batch("COMMIT").unwrap();
     }
 
     fn read_all(bag: &mut Rosbag2) -> (Vec<(u32, u64, Vec<u8>)>, ReadReport) {
@@ -1165,6 +1188,24 @@ mod tests {
     fn uri_escapes_special_characters() {
         let u = sqlite_uri(Path::new("/tmp/a b/c?d#e%f.db3"));
         assert_eq!(u, "file:/tmp/a%20b/c%3Fd%23e%25f.db3?mode=ro&immutable=1");
+    }
+
+    #[test]
+    fn old_style_relative_paths_resolve() {
+        let d = tmpdir("oldpaths");
+        let bag = d.join("mybag");
+        std::fs::create_dir_all(&bag).unwrap();
+        make_db3(&bag.join("mybag_0.db3"), 3, 4, false);
+        let meta = "rosbag2_bagfile_information:
+  version: 3
+  storage_identifier: sqlite3
+  relative_file_paths: [mybag/mybag_0.db3]
+  topics_with_message_count: []
+";
+        std::fs::write(bag.join("metadata.yaml"), meta).unwrap();
+        let mut b = Rosbag2::open(&bag).unwrap();
+        assert_eq!(read_all(&mut b).0.len(), 3);
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

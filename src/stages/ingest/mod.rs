@@ -71,6 +71,8 @@ pub struct IngestRequest<'a> {
     pub out: &'a Path,
     /// The `[ingest]` config.
     pub config: &'a IngestConfig,
+    /// Only these topics, when given.
+    pub topics: Option<&'a [String]>,
     /// Replace an existing drive directory.
     pub force: bool,
 }
@@ -269,7 +271,6 @@ fn read_all(
     let mut total = 0u64;
     for (si, r) in readers.iter_mut().enumerate() {
         let summary = r.summary()?;
-        total += summary.topics.values().map(|t| t.count).sum::<u64>();
         let mut routes = vec![None; r.connections().len()];
         for conn in r.connections() {
             let ctype = roles::canonical_type(&conn.msg_type);
@@ -278,7 +279,10 @@ fn read_all(
                 None => (roles::guess(&ctype, &conn.topic), RoleSource::Guessed),
             };
             let (kind, typed) = kind_of(conn);
-            let reason = if role == Role::Ignore {
+            let wanted = req.topics.is_none_or(|t| t.contains(&conn.topic));
+            let reason = if !wanted {
+                Some("not selected with --topic".to_string())
+            } else if role == Role::Ignore {
                 Some("role `ignore` in the pipeline config".to_string())
             } else if kind == Kind::Raw && !cfg.keep_unknown {
                 Some("no decoder for this type and keep_unknown = false".into())
@@ -315,6 +319,7 @@ fn read_all(
                 None
             };
             routes[conn.id as usize] = Some(plans.len());
+            total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
             plans.push(Plan {
                 name,
                 role,
@@ -342,7 +347,18 @@ fn read_all(
     for (si, r) in readers.iter_mut().enumerate() {
         let routes = &route[si];
         let mut failure: Option<IngestError> = None;
-        let report = r.read(&Filter::default(), &mut |m| {
+        // Reading only routed topics lets indexed readers skip chunks of the others.
+        let filter = Filter {
+            topics: Some(
+                r.connections()
+                    .iter()
+                    .filter(|c| routes[c.id as usize].is_some())
+                    .map(|c| c.topic.clone())
+                    .collect(),
+            ),
+            ..Filter::default()
+        };
+        let report = r.read(&filter, &mut |m| {
             bar.inc(1);
             let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
                 return ControlFlow::Continue(());

@@ -534,15 +534,14 @@ mod tests {
 
     #[test]
     fn error_names_the_field_path() {
-        let c = MessageCodec::builtin("velodyne_msgs/VelodyneScan", Encoding::Ros1).unwrap();
-        let mut w = Writer::ros1();
-        w.header(1, 2, 3, "v").u32(2).time(4, 5);
-        w.buf.extend_from_slice(&[0; 1206]);
-        w.time(6, 7);
-        w.buf.extend_from_slice(&[0; 100]);
-        let e = c.decode(&w.done()).unwrap_err().to_string();
-        assert!(e.contains("field `packets[1].data`"), "{e}");
-        assert!(e.contains("velodyne_msgs/VelodyneScan") && e.contains("at byte 1237"), "{e}");
+        let def = "Item[] items\n===\nMSG: p/Item\nstring label\n";
+        let c =
+            MessageCodec::from_definition("p/List", Encoding::Ros1, def, DefinitionFormat::Ros1Msg)
+                .unwrap();
+        let data = Writer::ros1().u32(2).string("a").u32(0xffff).done();
+        let e = c.decode(&data).unwrap_err().to_string();
+        assert!(e.contains("field `items[1].label`"), "{e}");
+        assert!(e.contains("p/List") && e.contains("at byte 9"), "{e}");
     }
 
     #[test]
