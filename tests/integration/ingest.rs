@@ -189,17 +189,17 @@ fn pcap_packets_round_trip_through_the_blob_store() {
     assert_eq!(payloads.len(), 84);
     let col = |n: &str| df.column(n).unwrap().u32().unwrap().clone();
     let (c, o, l) = (col("blob_chunk"), col("blob_offset"), col("blob_len"));
-    for i in 0..84 {
+    for (i, payload) in payloads.iter().enumerate() {
         let r = ugvdata::store::blob::BlobRef {
             chunk: c.get(i).unwrap(),
             offset: o.get(i).unwrap(),
             len: l.get(i).unwrap(),
         };
-        assert_eq!(blobs.get(r).unwrap(), &payloads[i][..], "packet {i}");
+        assert_eq!(blobs.get(r).unwrap(), &payload[..], "packet {i}");
         let dev = col("device_time_us").get(i).unwrap();
         assert_eq!(
             dev,
-            u32::from_le_bytes(payloads[i][1200..1204].try_into().unwrap())
+            u32::from_le_bytes(payload[1200..1204].try_into().unwrap())
         );
     }
 }
