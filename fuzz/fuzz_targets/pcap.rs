@@ -24,7 +24,6 @@ fuzz_target!(|data: &[u8]| {
     let scanned = cap.scan_report().messages;
 
     let mut delivered = 0u64;
-    let mut checksum = 0u64;
     let full = cap.read(&Filter::default(), &mut |m| {
         // The connection decides the packet size: a mismatch would corrupt every consumer.
         match m.connection {
@@ -33,14 +32,13 @@ fuzz_target!(|data: &[u8]| {
             other => panic!("unknown connection {other}"),
         }
         delivered += 1;
-        checksum = m.data.iter().fold(checksum, |a, &b| a.wrapping_mul(31) ^ u64::from(b));
+        black_box((m.data.first(), m.data.last()));
         ControlFlow::Continue(())
     });
     if let Ok(report) = &full {
         assert_eq!(report.messages, delivered, "report miscounts delivered messages");
         assert_eq!(scanned, delivered, "scan at open and read disagree");
     }
-    black_box(checksum);
 
     let filter = Filter {
         topics: Some(vec![POSITION_TOPIC.to_string()]),

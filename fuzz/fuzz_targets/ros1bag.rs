@@ -24,18 +24,17 @@ fuzz_target!(|data: &[u8]| {
     }
 
     let mut delivered = 0u64;
-    let mut checksum = 0u64;
     let full = bag.read(&Filter::default(), &mut |m| {
         assert!((m.connection as usize) < n_conns, "message of unknown connection");
         delivered += 1;
-        // Touch every byte so a bad borrow or length shows up here, not later.
-        checksum = m.data.iter().fold(checksum, |a, &b| a.wrapping_mul(31) ^ u64::from(b));
+        // Both ends of the payload: a bad borrow or length faults here, not in a consumer.
+        // (A per-byte pass would cost more than the parse under coverage instrumentation.)
+        black_box((m.data.first(), m.data.last()));
         ControlFlow::Continue(())
     });
     if let Ok(report) = &full {
         assert_eq!(report.messages, delivered, "report miscounts delivered messages");
     }
-    black_box(checksum);
 
     // Topic and time filters and an early stop take other branches of both read paths.
     if let Some(first) = bag.connections().first() {

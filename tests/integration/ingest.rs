@@ -395,3 +395,59 @@ fn gpl_logs_from_shared_ingest_with_their_counts() {
         );
     }
 }
+
+#[test]
+fn nebula_db3_without_definitions_ingests_velodyne_scans() {
+    // a Humble-era rosbag2 (metadata v5) whose db3 has no message_definitions table: the
+    // built-in VelodyneScan definition decodes it
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let bag = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let lidar = &m["streams"]["lidar"];
+    assert_eq!(lidar["count"], 4);
+    assert_eq!(lidar["kind"], "velodyne_scan");
+    assert_eq!(lidar["log_time"]["first_ns"], 1673400471837873222i64);
+    assert_eq!(
+        lidar["log_time"]["last_ns"],
+        1673400471837873222i64 + 300143486
+    );
+    let df = read_table(&out.join(lidar["table"].as_str().unwrap())).unwrap();
+    let scans = df.column("scan_index").unwrap().u64().unwrap().clone();
+    let mut per_scan = [0u32; 4];
+    for s in scans.into_no_null_iter() {
+        per_scan[s as usize] += 1;
+    }
+    assert!(
+        per_scan.iter().all(|&n| (150..=151).contains(&n)),
+        "{per_scan:?}"
+    );
+    assert_eq!(df.height() as u64, lidar["rows"].as_u64().unwrap());
+    // every packet is a VLP-16 (0x22) dual-return (0x39) data packet
+    let mut blobs =
+        ugvdata::store::blob::BlobReader::open(&out.join(lidar["blob"].as_str().unwrap())).unwrap();
+    let col = |n: &str| df.column(n).unwrap().u32().unwrap().clone();
+    let (c, o, l) = (col("blob_chunk"), col("blob_offset"), col("blob_len"));
+    for i in 0..df.height() {
+        let p = blobs
+            .get(ugvdata::store::blob::BlobRef {
+                chunk: c.get(i).unwrap(),
+                offset: o.get(i).unwrap(),
+                len: l.get(i).unwrap(),
+            })
+            .unwrap();
+        assert_eq!(
+            (p.len(), p[0], p[1], p[1204], p[1205]),
+            (1206, 0xff, 0xee, 0x39, 0x22),
+            "packet {i}"
+        );
+    }
+}

@@ -1131,15 +1131,17 @@ fn decode_chunk(
             }
             scratch
         }
-        other => return ChunkResult {
-            flow: ControlFlow::Continue(()),
-            error: Some(format!(
+        other => {
+            return ChunkResult {
+                flow: ControlFlow::Continue(()),
+                error: Some(format!(
                 "chunk at byte {}: unsupported compression `{other}` (supported: none, lz4, zstd)",
                 at.chunk
             )),
-            records: 0,
-            decoded: 0,
-        },
+                records: 0,
+                decoded: 0,
+            }
+        }
     };
     if complete && error.is_none() && bytes.len() as u64 != h.uncompressed_size {
         error = Some(format!(

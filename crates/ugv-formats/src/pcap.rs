@@ -98,6 +98,7 @@ impl PcapFile {
     }
 
     fn from_mapped(map: Mapped, path: &Path, opts: PcapOptions) -> Result<PcapFile> {
+        map.advise_sequential();
         let mut stats = [TopicStats::default(), TopicStats::default()];
         let mut messages = 0u64;
         let out = parse(&map, path, &opts, &mut |conn, t, _| {
@@ -116,6 +117,7 @@ impl PcapFile {
             messages += 1;
             ControlFlow::Continue(())
         })?;
+        map.release(0, map.len());
         let [data, position] = stats;
         let summary = Summary {
             topics: BTreeMap::from([(DATA_CONNECTION, data), (POSITION_CONNECTION, position)]),
@@ -190,7 +192,16 @@ impl LogReader for PcapFile {
         ];
         let mut messages = 0u64;
         let path = first_path(&self.paths);
-        let out = parse(&self.map, path, &self.opts, &mut |conn, t, data| {
+        let map = &self.map;
+        let base = map.as_ptr() as usize;
+        let mut released = 0usize;
+        let out = parse(map, path, &self.opts, &mut |conn, t, data| {
+            // Keep RSS flat on long captures: drop pages behind the read position.
+            let at = data.as_ptr() as usize - base;
+            if at > released + RELEASE_STEP {
+                map.release(released, at);
+                released = at;
+            }
             let wanted = usize::try_from(conn)
                 .ok()
                 .and_then(|i| want.get(i).copied())
@@ -213,6 +224,9 @@ impl LogReader for PcapFile {
         })
     }
 }
+
+/// Bytes consumed between two releases of mapped pages.
+const RELEASE_STEP: usize = 32 << 20;
 
 /// Receives (connection id, capture time in ns, UDP payload) for each Velodyne packet.
 type OnPacket<'a, 's> = dyn FnMut(u32, u64, &'a [u8]) -> ControlFlow<()> + 's;

@@ -279,6 +279,7 @@ impl Ros1Bag {
     }
 
     fn from_mapped(map: Mapped, path: &Path) -> Result<Ros1Bag> {
+        map.advise_sequential();
         if map.len() < MAGIC.len() || &map[..MAGIC.len()] != MAGIC {
             return Err(Error::Malformed {
                 path: path.to_path_buf(),
@@ -547,6 +548,7 @@ impl Ros1Bag {
             if truncated {
                 break;
             }
+            self.map.release(pos, rec.end);
             pos = rec.end;
         }
         Ok(())
@@ -759,6 +761,7 @@ impl LogReader for Ros1Bag {
                 {
                     damage.push(self.damage(chunk.pos, what));
                 }
+                self.map.release(pos, rec.end);
                 if stop.get() {
                     break;
                 }

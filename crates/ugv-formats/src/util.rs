@@ -52,3 +52,29 @@ impl std::ops::Deref for Mapped {
         }
     }
 }
+
+impl Mapped {
+    /// Tells the kernel the file will be read front to back (more read-ahead).
+    pub(crate) fn advise_sequential(&self) {
+        if let Mapped::Map(m) = self {
+            let _ = m.advise(memmap2::Advice::Sequential);
+        }
+    }
+
+    /// Drops the pages of `start..end` from this process's resident set once they have been
+    /// consumed, so RSS stays flat however large the file is (the page cache keeps them).
+    pub(crate) fn release(&self, start: usize, end: usize) {
+        if let Mapped::Map(m) = self {
+            const PAGE: usize = 4096;
+            let s = start.div_ceil(PAGE) * PAGE;
+            let e = end.min(m.len()) / PAGE * PAGE;
+            if e > s {
+                // SAFETY: the mapping is read-only and private to this reader; after
+                // MADV_DONTNEED a later access simply faults the page in again from the file.
+                let _ = unsafe {
+                    m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, s, e - s)
+                };
+            }
+        }
+    }
+}
