@@ -113,8 +113,8 @@ pub struct Stream {
     pub role_source: String,
     /// Storage kind (table layout).
     pub kind: String,
-    /// Index into `sources`.
-    pub source: usize,
+    /// Indices into `sources` (several for a topic split across files).
+    pub sources: Vec<usize>,
     /// Messages.
     pub count: u64,
     /// Table rows (more than messages for packets and transforms).

@@ -451,3 +451,20 @@ fn nebula_db3_without_definitions_ingests_velodyne_scans() {
         );
     }
 }
+
+#[test]
+fn a_topic_split_across_files_is_one_stream() {
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let bag = fixtures().join("ros1/test2.bag");
+    let b = bag.to_str().unwrap();
+    let (code, _, err) = run_text(&["ingest", b, b, "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    assert_eq!(m["streams"].as_object().unwrap().len(), 2);
+    assert_eq!(m["streams"]["imu"]["count"], 2 * 3061);
+    assert_eq!(m["streams"]["imu"]["sources"], serde_json::json!([0, 1]));
+    // the second file starts over in time: reported, not hidden
+    assert_eq!(m["streams"]["imu"]["out_of_order"], 1);
+}

@@ -91,7 +91,7 @@ struct Plan {
     role_source: RoleSource,
     kind: Kind,
     typed: Option<TypedKind>,
-    source: usize,
+    sources: Vec<usize>,
     conn: Connection,
     table: TableWriter,
     blob: Option<BlobWriter>,
@@ -269,6 +269,9 @@ fn read_all(
     // (source, connection id) → plan index
     let mut route: Vec<Vec<Option<usize>>> = Vec::new();
     let mut total = 0u64;
+    // A topic recorded across several files (split bags) is one stream when its type and
+    // encoding agree.
+    let mut by_topic: BTreeMap<(String, String, String), usize> = BTreeMap::new();
     for (si, r) in readers.iter_mut().enumerate() {
         let summary = r.summary()?;
         let mut routes = vec![None; r.connections().len()];
@@ -298,6 +301,16 @@ fn read_all(
                 });
                 continue;
             }
+            let key = (conn.topic.clone(), ctype.clone(), format!("{:?}", conn.encoding));
+            if let Some(&pi) = by_topic.get(&key) {
+                routes[conn.id as usize] = Some(pi);
+                total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
+                if !plans[pi].sources.contains(&si) {
+                    plans[pi].sources.push(si);
+                }
+                continue;
+            }
+            by_topic.insert(key, plans.len());
             let base = if role == Role::Raw || kind == Kind::Raw {
                 format!("raw_{}", roles::topic_slug(&conn.topic))
             } else {
@@ -326,7 +339,7 @@ fn read_all(
                 role_source,
                 kind,
                 typed,
-                source: si,
+                sources: vec![si],
                 conn: conn.clone(),
                 table,
                 blob,
@@ -512,7 +525,7 @@ fn finish_stream(
             .ok()
             .and_then(|v| v.as_str().map(str::to_string))
             .unwrap_or_default(),
-        source: p.source,
+        sources: p.sources.clone(),
         count: p.count - p.decode_errors,
         rows: p.rows,
         clock: if clock == Clock::Header && has_header {
