@@ -4,5 +4,6 @@ mod cli;
 mod info;
 mod ingest;
 mod peer_written;
+mod python_readers;
 mod schemas;
 mod util;

@@ -139,6 +139,7 @@ pub fn read_records(path: &Path) -> Result<RecordDump> {
             decode_chunks: true,
             verify_crc: true,
             want_chunk: None,
+            release: None,
         },
         &mut |it: Item<'_>| {
             out.push(RecordAt {
@@ -290,6 +291,14 @@ impl McapFile {
         &self.paths[0]
     }
 
+    /// Drops the mapped pages of a consumed byte range from the resident set (the page
+    /// cache keeps them), so a long read does not show the whole file as RSS.
+    fn release(&self, start: usize, end: usize) {
+        if let Buf::Map(m) = &self.buf {
+            m.release(start, end);
+        }
+    }
+
     /// Chunk indexes sorted by offset, when an indexed read covers every message: the
     /// summary lists chunk indexes and (when it has statistics) all of the file's chunks.
     fn indexed_chunks(&self) -> Option<Vec<&records::ChunkIndex>> {
@@ -322,6 +331,7 @@ impl McapFile {
                 decode_chunks: true,
                 verify_crc: true,
                 want_chunk: None,
+                release: Some(&|s, e| self.release(s, e)),
             },
             &mut |it: Item<'_>| {
                 match it.record {
@@ -920,7 +930,13 @@ struct WalkOpts<'o> {
     verify_crc: bool,
     /// Chunks for which this returns false are not decompressed.
     want_chunk: Option<&'o dyn Fn(&records::ChunkHeader) -> bool>,
+    /// Called with consumed byte ranges so their mapped pages can leave the resident set.
+    release: Option<&'o dyn Fn(usize, usize)>,
 }
+
+/// Consumed bytes are handed back to the kernel in steps of this size (not per record:
+/// unchunked files have records of a few bytes).
+const RELEASE_STEP: usize = 32 << 20;
 
 #[derive(Default)]
 struct WalkOutcome {
@@ -945,7 +961,14 @@ fn walk(buf: &[u8], path: &Path, opts: &WalkOpts<'_>, visit: &mut Visit<'_>) -> 
     let mut out = WalkOutcome::default();
     let mut scratch = Vec::new();
     let mut pos = MAGIC.len();
+    let mut released = 0usize;
     loop {
+        if let Some(r) = opts.release {
+            if pos - released >= RELEASE_STEP {
+                r(released, pos);
+                released = pos;
+            }
+        }
         let (opcode, body, end) = match frame_at(buf, pos) {
             Frame::Rec { opcode, body, end } => (opcode, body, end),
             Frame::End => {
@@ -1340,6 +1363,11 @@ impl LogReader for McapFile {
         };
         let path = self.paths[0].as_path();
         let buf: &[u8] = &self.buf;
+        let release = |s: usize, e: usize| self.release(s, e);
+        if let Buf::Map(m) = &self.buf {
+            // Both paths move forward through the file (chunk indexes are sorted).
+            m.advise_sequential();
+        }
         if let Some(chunks) = self.indexed_chunks() {
             let wanted_chans: Vec<u16> = by_channel
                 .iter()
@@ -1410,6 +1438,7 @@ impl LogReader for McapFile {
                 if let Some(e) = r.error {
                     report.damage.push(damage(path, start as u64, e));
                 }
+                release(start, end);
                 if r.flow.is_break() {
                     break;
                 }
@@ -1425,6 +1454,7 @@ impl LogReader for McapFile {
                     decode_chunks: true,
                     verify_crc: true,
                     want_chunk: Some(&want_chunk),
+                    release: Some(&release),
                 },
                 &mut visit,
             );

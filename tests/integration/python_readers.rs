@@ -1,0 +1,55 @@
+//! Other tools read what ugvdata writes: pyarrow reads the tables, a from-the-spec Python
+//! reader decodes the blob files. Runs with the interpreter in `UGVDATA_PYTHON` (CI installs
+//! tests/python/requirements.txt into a venv and sets it), else skips with a note.
+
+use std::process::Command;
+
+use crate::util::*;
+
+fn python() -> Option<String> {
+    let py = std::env::var("UGVDATA_PYTHON").ok()?;
+    let ok = Command::new(&py)
+        .args(["-c", "import pyarrow, zstandard"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        panic!("UGVDATA_PYTHON={py} lacks pyarrow/zstandard (pip install -r tests/python/requirements.txt)");
+    }
+    Some(py)
+}
+
+#[test]
+fn pyarrow_and_a_spec_reader_read_the_drive_store() {
+    let Some(py) = python() else {
+        eprintln!(
+            "note: UGVDATA_PYTHON is not set; the pyarrow check of the drive store is skipped"
+        );
+        return;
+    };
+    let d = tempdir();
+    for c in ["ros1-bz2.bag", "ros2_sqlite3", "ros2.mcap"] {
+        let out = d.path().join(format!("drive-{c}"));
+        let input = fixtures().join("peer-written").join(c);
+        let (code, _, err) = run_text(&[
+            "ingest",
+            input.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+        let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/python/read_drive_store.py");
+        let o = Command::new(&py)
+            .arg(script)
+            .arg(&out)
+            .arg(fixtures().join("peer-written/expected.json"))
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{c}: {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
