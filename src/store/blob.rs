@@ -45,38 +45,88 @@ pub enum BlobError {
     },
 }
 
-/// Appends payloads, compressing a chunk whenever it reaches the target size.
+/// Appends payloads; full chunks are compressed and written by a worker thread so parsing
+/// and compression overlap (two cores: the reader keeps one, zstd gets the other).
 pub struct BlobWriter {
-    path: PathBuf,
-    out: BufWriter<std::fs::File>,
     chunk: Vec<u8>,
     target: usize,
-    pos: u64,
-    index: Vec<(u64, u32, u32)>,
-    compressor: zstd::bulk::Compressor<'static>,
-    scratch: Vec<u8>,
+    chunks: u32,
+    to_worker: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
+    spare: std::sync::mpsc::Receiver<Vec<u8>>,
+    worker: Option<std::thread::JoinHandle<Result<u64, BlobError>>>,
+}
+
+/// The worker: compresses chunks in arrival order and appends them, then the footer.
+fn compress_worker(
+    path: PathBuf,
+    file: std::fs::File,
+    level: i32,
+    chunks: std::sync::mpsc::Receiver<Vec<u8>>,
+    spare: std::sync::mpsc::SyncSender<Vec<u8>>,
+) -> Result<u64, BlobError> {
+    let io = |source| BlobError::Io {
+        path: path.clone(),
+        source,
+    };
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    out.write_all(MAGIC).map_err(io)?;
+    let mut compressor = zstd::bulk::Compressor::new(level).map_err(io)?;
+    let mut scratch = Vec::new();
+    let mut pos = MAGIC.len() as u64;
+    let mut index: Vec<(u64, u32, u32)> = Vec::new();
+    for mut chunk in chunks {
+        scratch.clear();
+        scratch.reserve(zstd::zstd_safe::compress_bound(chunk.len()));
+        compressor
+            .compress_to_buffer(&chunk, &mut scratch)
+            .map_err(io)?;
+        out.write_all(&scratch).map_err(io)?;
+        index.push((pos, scratch.len() as u32, chunk.len() as u32));
+        pos += scratch.len() as u64;
+        chunk.clear();
+        // Hand the buffer back for reuse; the writer may already be gone.
+        let _ = spare.try_send(chunk);
+    }
+    let mut footer = Vec::with_capacity(index.len() * 16 + 12);
+    for (off, c, r) in &index {
+        footer.extend_from_slice(&off.to_le_bytes());
+        footer.extend_from_slice(&c.to_le_bytes());
+        footer.extend_from_slice(&r.to_le_bytes());
+    }
+    footer.extend_from_slice(&(index.len() as u32).to_le_bytes());
+    footer.extend_from_slice(MAGIC);
+    out.write_all(&footer).map_err(io)?;
+    out.flush().map_err(io)?;
+    out.get_ref().sync_all().map_err(io)?;
+    Ok(pos + footer.len() as u64)
 }
 
 impl BlobWriter {
     /// Creates a blob file; chunks of about `target` bytes compressed at zstd `level`.
     pub fn create(path: &Path, target: usize, level: i32) -> Result<Self, BlobError> {
-        let io = |source| BlobError::Io {
+        let file = std::fs::File::create(path).map_err(|source| BlobError::Io {
             path: path.to_path_buf(),
             source,
-        };
-        let f = std::fs::File::create(path).map_err(io)?;
-        let mut out = BufWriter::with_capacity(1 << 20, f);
-        out.write_all(MAGIC).map_err(io)?;
-        let compressor = zstd::bulk::Compressor::new(level).map_err(io)?;
+        })?;
+        let target = target.clamp(1 << 12, 1 << 30);
+        // Two chunks in flight bound memory at ~3 chunks per stream.
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
+        let (spare_tx, spare_rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(2);
+        let p = path.to_path_buf();
+        let worker = std::thread::Builder::new()
+            .name("blob-zstd".into())
+            .spawn(move || compress_worker(p, file, level, rx, spare_tx))
+            .map_err(|source| BlobError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Ok(BlobWriter {
-            path: path.to_path_buf(),
-            out,
             chunk: Vec::with_capacity(target + (1 << 16)),
-            target: target.clamp(1 << 12, 1 << 30),
-            pos: MAGIC.len() as u64,
-            index: Vec::new(),
-            compressor,
-            scratch: Vec::new(),
+            target,
+            chunks: 0,
+            to_worker: Some(tx),
+            spare: spare_rx,
+            worker: Some(worker),
         })
     }
 
@@ -86,7 +136,7 @@ impl BlobWriter {
             self.flush_chunk()?;
         }
         let r = BlobRef {
-            chunk: self.index.len() as u32,
+            chunk: self.chunks,
             offset: self.chunk.len() as u32,
             len: bytes.len() as u32,
         };
@@ -98,43 +148,45 @@ impl BlobWriter {
         if self.chunk.is_empty() {
             return Ok(());
         }
-        let io = |source| BlobError::Io {
-            path: self.path.clone(),
-            source,
-        };
-        self.scratch.clear();
-        self.scratch
-            .reserve(zstd::zstd_safe::compress_bound(self.chunk.len()));
-        self.compressor
-            .compress_to_buffer(&self.chunk, &mut self.scratch)
-            .map_err(io)?;
-        self.out.write_all(&self.scratch).map_err(io)?;
-        self.index
-            .push((self.pos, self.scratch.len() as u32, self.chunk.len() as u32));
-        self.pos += self.scratch.len() as u64;
-        self.chunk.clear();
+        let next = self
+            .spare
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(self.target + (1 << 16)));
+        let full = std::mem::replace(&mut self.chunk, next);
+        let sent = self
+            .to_worker
+            .as_ref()
+            .is_some_and(|tx| tx.send(full).is_ok());
+        if !sent {
+            // The worker stopped: its error says why.
+            return Err(self.join().err().unwrap_or_else(|| BlobError::Corrupt {
+                path: PathBuf::new(),
+                what: "compression worker stopped".into(),
+            }));
+        }
+        self.chunks += 1;
         Ok(())
+    }
+
+    fn join(&mut self) -> Result<u64, BlobError> {
+        self.to_worker.take();
+        match self.worker.take() {
+            Some(h) => h.join().expect("blob worker does not panic"),
+            None => Ok(0),
+        }
     }
 
     /// Writes the last chunk and the footer; returns (chunks, bytes on disk).
     pub fn finish(mut self) -> Result<(u32, u64), BlobError> {
         self.flush_chunk()?;
-        let io = |source| BlobError::Io {
-            path: self.path.clone(),
-            source,
-        };
-        let mut footer = Vec::with_capacity(self.index.len() * 16 + 12);
-        for (off, c, r) in &self.index {
-            footer.extend_from_slice(&off.to_le_bytes());
-            footer.extend_from_slice(&c.to_le_bytes());
-            footer.extend_from_slice(&r.to_le_bytes());
-        }
-        footer.extend_from_slice(&(self.index.len() as u32).to_le_bytes());
-        footer.extend_from_slice(MAGIC);
-        self.out.write_all(&footer).map_err(io)?;
-        self.out.flush().map_err(io)?;
-        self.out.get_ref().sync_all().map_err(io)?;
-        Ok((self.index.len() as u32, self.pos + footer.len() as u64))
+        let size = self.join()?;
+        Ok((self.chunks, size))
+    }
+}
+
+impl Drop for BlobWriter {
+    fn drop(&mut self) {
+        let _ = self.join();
     }
 }
 
