@@ -115,6 +115,50 @@ def chunk_payload(h, d):
     return None  # lz4 is not in the standard library
 
 
+def xxh32(data, seed=0):
+    """XXH32, for the LZ4 frame header checksum."""
+    P1, P2, P3, P4, P5, M = 2654435761, 2246822519, 3266489917, 668265263, 374761393, 0xFFFFFFFF
+    rotl = lambda x, r: ((x << r) | (x >> (32 - r))) & M
+    n, p = len(data), 0
+    if n >= 16:
+        v = [(seed + P1 + P2) & M, (seed + P2) & M, seed, (seed - P1) & M]
+        while p + 16 <= n:
+            for i in range(4):
+                lane = struct.unpack_from("<I", data, p + 4 * i)[0]
+                v[i] = rotl((v[i] + lane * P2) & M, 13) * P1 & M
+            p += 16
+        h = (rotl(v[0], 1) + rotl(v[1], 7) + rotl(v[2], 12) + rotl(v[3], 18)) & M
+    else:
+        h = (seed + P5) & M
+    h = (h + n) & M
+    while p + 4 <= n:
+        h = rotl((h + struct.unpack_from("<I", data, p)[0] * P3) & M, 17) * P4 & M
+        p += 4
+    while p < n:
+        h = rotl((h + data[p] * P5) & M, 11) * P1 & M
+        p += 1
+    h ^= h >> 15; h = h * P2 & M; h ^= h >> 13; h = h * P3 & M; h ^= h >> 16
+    return h
+
+
+def lz4_frame(data):
+    """An LZ4 frame (as roslz4 writes) of literal-only blocks: valid, if not small; the
+    fuzzer finds matches by mutation. The python standard library has no lz4."""
+    flg, bd = 0x60, 0x40  # version 1, independent blocks, 64 KiB max block
+    out = b"\x04\x22\x4d\x18" + bytes([flg, bd, (xxh32(bytes([flg, bd])) >> 8) & 0xFF])
+    for i in range(0, len(data), 65535):
+        lit = data[i : i + 65535]
+        n, tok = len(lit), b""
+        if n >= 15:
+            rest = n - 15
+            tok = bytes([0xF0]) + b"\xff" * (rest // 255) + bytes([rest % 255])
+        else:
+            tok = bytes([n << 4])
+        block = tok + lit
+        out += struct.pack("<I", len(block)) + block
+    return out + bytes(4)
+
+
 MAGIC = b"#ROSBAG V2.0\n"
 
 
@@ -162,7 +206,9 @@ def small_indexed_bag(b, keep, compression=None):
         elif op != b"\x07":
             continue
         body += inner[s:e]
-    data = bz2.compress(body) if comp == b"bz2" else body
+    # Block size 1 (100k): a cheaper decompressor state per execution than real bags' 9.
+    data = {b"bz2": lambda: bz2.compress(body, 1), b"lz4": lambda: lz4_frame(body)}.get(
+        comp, lambda: body)()
     chunk = record([(b"op", b"\x05"), (b"compression", comp), (b"size", struct.pack("<I", len(body)))], data)
     for conn, entries in index.items():
         chunk += record([(b"op", b"\x04"), (b"ver", struct.pack("<I", 1)), (b"conn", conn),
@@ -229,7 +275,7 @@ for path in bags:
             put("ros1bag", f"{stem}-unindexed", unindexed(b))
     # Small whole bags fuzz fastest: a few messages per chunk, each compression.
     for keep in (3, 12):
-        for comp in (None, b"none", b"bz2"):
+        for comp in (None, b"none", b"bz2", b"lz4"):
             small = small_indexed_bag(b, keep, comp)
             if not small:
                 continue

@@ -29,6 +29,52 @@ impl Default for Sha256Hex {
     }
 }
 
+/// A writer that hashes everything written through it, so output files need no second
+/// read to get their sha256. The digest is read through the [`HashHandle`], which works even
+/// when the writer itself is owned (and never handed back) by another library.
+pub struct HashingWriter<W> {
+    inner: W,
+    state: std::sync::Arc<std::sync::Mutex<(Sha256, u64)>>,
+}
+
+/// Reads the digest of a [`HashingWriter`] once writing is done.
+pub struct HashHandle(std::sync::Arc<std::sync::Mutex<(Sha256, u64)>>);
+
+impl<W: std::io::Write> HashingWriter<W> {
+    /// Wraps `inner`.
+    pub fn new(inner: W) -> (Self, HashHandle) {
+        let state = std::sync::Arc::new(std::sync::Mutex::new((Sha256::new(), 0)));
+        (
+            HashingWriter {
+                inner,
+                state: state.clone(),
+            },
+            HashHandle(state),
+        )
+    }
+}
+
+impl HashHandle {
+    /// (bytes written so far, hex sha256 of them).
+    pub fn finish(&self) -> (u64, String) {
+        let st = self.0.lock().expect("hash state");
+        (st.1, hex(&st.0.clone().finalize()))
+    }
+}
+
+impl<W: std::io::Write> std::io::Write for HashingWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        let mut st = self.state.lock().expect("hash state");
+        st.0.update(&buf[..n]);
+        st.1 += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 /// Lower-case hex of bytes.
 pub fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()

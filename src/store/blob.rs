@@ -2,11 +2,25 @@
 //! a chunk index in the footer, so one payload is fetched by decompressing one chunk.
 //!
 //! Layout (all integers little endian):
-//! `b"UGVBLOB1"` · zstd frame per chunk · index: per chunk (offset u64, compressed u32,
-//! raw u32) · chunk count u32 · `b"UGVBLOB1"`.
+//! `b"UGVBLOB1"` · one stored chunk after another · index: per chunk (offset u64, stored
+//! size u32, raw size u32, codec u32: 0 = stored raw, 1 = one zstd frame) · chunk count u32 ·
+//! `b"UGVBLOB1"`.
+//!
+//! Chunks that zstd cannot shrink by 5% (JPEG frames) are stored raw, and the next
+//! [`RAW_RUN`] chunks of that stream skip the attempt: compressing them again would cost
+//! more time than it saves space.
 
 use std::io::{BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+
+/// Chunks stored raw without trying zstd after one that did not compress.
+pub const RAW_RUN: u32 = 15;
+/// Bytes per index entry.
+const ENTRY: usize = 20;
+/// Codec of a chunk stored as is.
+const CODEC_RAW: u32 = 0;
+/// Codec of a chunk stored as one zstd frame.
+const CODEC_ZSTD: u32 = 1;
 
 /// Magic at both ends of a blob file.
 pub const MAGIC: &[u8; 8] = b"UGVBLOB1";
@@ -53,7 +67,7 @@ pub struct BlobWriter {
     chunks: u32,
     to_worker: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
     spare: std::sync::mpsc::Receiver<Vec<u8>>,
-    worker: Option<std::thread::JoinHandle<Result<u64, BlobError>>>,
+    worker: Option<std::thread::JoinHandle<Result<(u64, String), BlobError>>>,
 }
 
 /// The worker: compresses chunks in arrival order and appends them, then the footer.
@@ -63,42 +77,60 @@ fn compress_worker(
     level: i32,
     chunks: std::sync::mpsc::Receiver<Vec<u8>>,
     spare: std::sync::mpsc::SyncSender<Vec<u8>>,
-) -> Result<u64, BlobError> {
+) -> Result<(u64, String), BlobError> {
     let io = |source| BlobError::Io {
         path: path.clone(),
         source,
     };
+    let (file, hash) = crate::hash::HashingWriter::new(file);
     let mut out = BufWriter::with_capacity(1 << 20, file);
     out.write_all(MAGIC).map_err(io)?;
     let mut compressor = zstd::bulk::Compressor::new(level).map_err(io)?;
     let mut scratch = Vec::new();
     let mut pos = MAGIC.len() as u64;
-    let mut index: Vec<(u64, u32, u32)> = Vec::new();
+    let mut index: Vec<(u64, u32, u32, u32)> = Vec::new();
+    let mut raw_left = 0u32;
     for mut chunk in chunks {
-        scratch.clear();
-        scratch.reserve(zstd::zstd_safe::compress_bound(chunk.len()));
-        compressor
-            .compress_to_buffer(&chunk, &mut scratch)
-            .map_err(io)?;
-        out.write_all(&scratch).map_err(io)?;
-        index.push((pos, scratch.len() as u32, chunk.len() as u32));
-        pos += scratch.len() as u64;
+        let mut codec = CODEC_RAW;
+        if raw_left > 0 {
+            raw_left -= 1;
+        } else {
+            scratch.clear();
+            scratch.reserve(zstd::zstd_safe::compress_bound(chunk.len()));
+            compressor
+                .compress_to_buffer(&chunk, &mut scratch)
+                .map_err(io)?;
+            if scratch.len() * 100 < chunk.len() * 95 {
+                codec = CODEC_ZSTD;
+            } else {
+                raw_left = RAW_RUN;
+            }
+        }
+        let stored: &[u8] = if codec == CODEC_ZSTD {
+            &scratch
+        } else {
+            &chunk
+        };
+        out.write_all(stored).map_err(io)?;
+        index.push((pos, stored.len() as u32, chunk.len() as u32, codec));
+        pos += stored.len() as u64;
         chunk.clear();
         // Hand the buffer back for reuse; the writer may already be gone.
         let _ = spare.try_send(chunk);
     }
-    let mut footer = Vec::with_capacity(index.len() * 16 + 12);
-    for (off, c, r) in &index {
+    let mut footer = Vec::with_capacity(index.len() * ENTRY + 12);
+    for (off, c, r, codec) in &index {
         footer.extend_from_slice(&off.to_le_bytes());
         footer.extend_from_slice(&c.to_le_bytes());
         footer.extend_from_slice(&r.to_le_bytes());
+        footer.extend_from_slice(&codec.to_le_bytes());
     }
     footer.extend_from_slice(&(index.len() as u32).to_le_bytes());
     footer.extend_from_slice(MAGIC);
     out.write_all(&footer).map_err(io)?;
     out.flush().map_err(io)?;
-    out.get_ref().sync_all().map_err(io)?;
-    Ok(pos + footer.len() as u64)
+    drop(out.into_inner().map_err(|e| io(e.into_error()))?);
+    Ok(hash.finish())
 }
 
 impl BlobWriter {
@@ -168,19 +200,19 @@ impl BlobWriter {
         Ok(())
     }
 
-    fn join(&mut self) -> Result<u64, BlobError> {
+    fn join(&mut self) -> Result<(u64, String), BlobError> {
         self.to_worker.take();
         match self.worker.take() {
             Some(h) => h.join().expect("blob worker does not panic"),
-            None => Ok(0),
+            None => Ok((0, String::new())),
         }
     }
 
-    /// Writes the last chunk and the footer; returns (chunks, bytes on disk).
-    pub fn finish(mut self) -> Result<(u32, u64), BlobError> {
+    /// Writes the last chunk and the footer; returns (chunks, bytes on disk, file sha256).
+    pub fn finish(mut self) -> Result<(u32, u64, String), BlobError> {
         self.flush_chunk()?;
-        let size = self.join()?;
-        Ok((self.chunks, size))
+        let (size, sha) = self.join()?;
+        Ok((self.chunks, size, sha))
     }
 }
 
@@ -194,7 +226,7 @@ impl Drop for BlobWriter {
 pub struct BlobReader {
     path: PathBuf,
     file: std::fs::File,
-    index: Vec<(u64, u32, u32)>,
+    index: Vec<(u64, u32, u32, u32)>,
     cached: Option<(u32, Vec<u8>)>,
 }
 
@@ -223,7 +255,7 @@ impl BlobReader {
             return Err(corrupt("missing UGVBLOB1 magic (file cut short?)"));
         }
         let n = u32::from_le_bytes(tail[..4].try_into().unwrap()) as u64;
-        let index_len = n * 16;
+        let index_len = n * ENTRY as u64;
         if index_len + 20 > len {
             return Err(corrupt("chunk index larger than the file"));
         }
@@ -232,21 +264,24 @@ impl BlobReader {
         let mut raw = vec![0u8; index_len as usize];
         file.read_exact(&mut raw).map_err(io)?;
         let data_end = len - 12 - index_len;
-        let index: Vec<(u64, u32, u32)> = raw
-            .chunks_exact(16)
+        let word = |c: &[u8], at: usize| u32::from_le_bytes(c[at..at + 4].try_into().unwrap());
+        let index: Vec<(u64, u32, u32, u32)> = raw
+            .chunks_exact(ENTRY)
             .map(|c| {
                 (
                     u64::from_le_bytes(c[..8].try_into().unwrap()),
-                    u32::from_le_bytes(c[8..12].try_into().unwrap()),
-                    u32::from_le_bytes(c[12..].try_into().unwrap()),
+                    word(c, 8),
+                    word(c, 12),
+                    word(c, 16),
                 )
             })
             .collect();
-        if index
-            .iter()
-            .any(|&(o, c, _)| o < 8 || o + c as u64 > data_end)
-        {
-            return Err(corrupt("chunk index points outside the data"));
+        if index.iter().any(|&(o, c, r, codec)| {
+            o < 8 || o + c as u64 > data_end || codec > CODEC_ZSTD || (codec == CODEC_RAW && c != r)
+        }) {
+            return Err(corrupt(
+                "chunk index points outside the data or names an unknown codec",
+            ));
         }
         Ok(BlobReader {
             path: path.to_path_buf(),
@@ -269,7 +304,7 @@ impl BlobReader {
             offset: r.offset,
             len: r.len,
         };
-        let &(off, csize, rsize) = self.index.get(r.chunk as usize).ok_or_else(bad)?;
+        let &(off, csize, rsize, codec) = self.index.get(r.chunk as usize).ok_or_else(bad)?;
         if r.offset as u64 + r.len as u64 > rsize as u64 {
             return Err(bad());
         }
@@ -281,11 +316,14 @@ impl BlobReader {
             let mut comp = vec![0u8; csize as usize];
             self.file.seek(SeekFrom::Start(off)).map_err(io)?;
             self.file.read_exact(&mut comp).map_err(io)?;
-            let raw =
+            let raw = if codec == CODEC_RAW {
+                comp
+            } else {
                 zstd::bulk::decompress(&comp, rsize as usize).map_err(|e| BlobError::Corrupt {
                     path: self.path.clone(),
                     what: format!("chunk {} does not decompress: {e}", r.chunk),
-                })?;
+                })?
+            };
             if raw.len() != rsize as usize {
                 return Err(BlobError::Corrupt {
                     path: self.path.clone(),
@@ -316,7 +354,9 @@ mod tests {
             .map(|i| (0..(i * 37 % 1500)).map(|j| (i ^ j) as u8).collect())
             .collect();
         let refs: Vec<BlobRef> = payloads.iter().map(|p| w.put(p).unwrap()).collect();
-        let (chunks, _) = w.finish().unwrap();
+        let (chunks, size, sha) = w.finish().unwrap();
+        assert_eq!(std::fs::metadata(&p).unwrap().len(), size);
+        assert_eq!(crate::hash::sha256_file(&p).unwrap().1, sha);
         assert!(chunks > 10);
         let mut r = BlobReader::open(&p).unwrap();
         assert_eq!(r.chunks(), chunks as usize);
@@ -329,6 +369,46 @@ mod tests {
             len: 1,
         };
         assert!(r.get(bad).is_err());
+    }
+
+    #[test]
+    fn incompressible_chunks_are_stored_raw() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.ublob");
+        let mut w = BlobWriter::create(&p, 4096, 1).unwrap();
+        // xorshift noise does not compress; zeros do
+        let mut x = 0x9e3779b97f4a7c15u64;
+        let mut noise = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        };
+        let payloads: Vec<Vec<u8>> = (0..240)
+            .map(|i| {
+                if i < 40 {
+                    (0..1000).map(|_| noise()).collect()
+                } else {
+                    vec![0u8; 1000]
+                }
+            })
+            .collect();
+        let refs: Vec<BlobRef> = payloads.iter().map(|p| w.put(p).unwrap()).collect();
+        let (_, size, _) = w.finish().unwrap();
+        let raw: usize = payloads.iter().map(|p| p.len()).sum();
+        assert!(size as usize > 40 * 1000, "noise is stored raw");
+        assert!((size as usize) < raw / 2, "zeros compress");
+        let mut r = BlobReader::open(&p).unwrap();
+        let codecs: Vec<u32> = r.index.iter().map(|e| e.3).collect();
+        assert_eq!(codecs[0], CODEC_RAW);
+        assert_eq!(
+            *codecs.last().unwrap(),
+            CODEC_ZSTD,
+            "zeros after the raw run compress: {codecs:?}"
+        );
+        for (i, rf) in refs.iter().enumerate() {
+            assert_eq!(r.get(*rf).unwrap(), &payloads[i][..]);
+        }
     }
 
     #[test]

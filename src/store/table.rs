@@ -229,7 +229,10 @@ pub enum TableError {
 pub struct TableWriter {
     path: PathBuf,
     table: Table,
-    writer: Option<polars::io::parquet::write::BatchedWriter<std::fs::File>>,
+    writer: Option<
+        polars::io::parquet::write::BatchedWriter<crate::hash::HashingWriter<std::fs::File>>,
+    >,
+    hash: crate::hash::HashHandle,
     rows: u64,
 }
 
@@ -240,6 +243,7 @@ impl TableWriter {
             path: path.to_path_buf(),
             source,
         })?;
+        let (file, hash) = crate::hash::HashingWriter::new(file);
         let writer = ParquetWriter::new(file)
             .with_compression(ParquetCompression::Zstd(None))
             .set_parallel(false)
@@ -252,6 +256,7 @@ impl TableWriter {
             path: path.to_path_buf(),
             table,
             writer: Some(writer),
+            hash,
             rows: 0,
         })
     }
@@ -283,15 +288,17 @@ impl TableWriter {
         Ok(())
     }
 
-    /// Writes the remaining rows and the footer; returns the row count.
-    pub fn finish(mut self) -> Result<u64, TableError> {
+    /// Writes the remaining rows and the footer; returns (rows, file sha256).
+    pub fn finish(mut self) -> Result<(u64, String), TableError> {
         self.flush()?;
         let pe = |source| TableError::Polars {
             path: self.path.clone(),
             source,
         };
-        self.writer.take().unwrap().finish().map_err(pe)?;
-        Ok(self.rows)
+        let w = self.writer.take().unwrap();
+        w.finish().map_err(pe)?;
+        drop(w);
+        Ok((self.rows, self.hash.finish().1))
     }
 }
 

@@ -144,6 +144,19 @@ fn reingest_is_byte_identical() {
         ]);
         assert_eq!(code, 0, "{err}");
     }
+    // the recorded digests are those of the files on disk
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("drive.json")).unwrap()).unwrap();
+    for (name, s) in m["streams"].as_object().unwrap() {
+        let t = ugvdata::hash::sha256_file(&a.join(s["table"].as_str().unwrap()))
+            .unwrap()
+            .1;
+        assert_eq!(s["table_sha256"].as_str().unwrap(), t, "{name}");
+        if let Some(blob) = s["blob"].as_str() {
+            let b = ugvdata::hash::sha256_file(&a.join(blob)).unwrap().1;
+            assert_eq!(s["blob_sha256"].as_str().unwrap(), b, "{name}");
+        }
+    }
     let (ta, tb) = (tree(&a), tree(&b));
     assert!(
         ta.len() >= 10,

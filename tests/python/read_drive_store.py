@@ -25,14 +25,15 @@ class Blobs:
         self.data = path.read_bytes()
         assert self.data[:8] == MAGIC and self.data[-8:] == MAGIC, f"{path}: bad magic"
         (n,) = struct.unpack_from("<I", self.data, len(self.data) - 12)
-        start = len(self.data) - 12 - 16 * n
-        self.index = [struct.unpack_from("<QII", self.data, start + 16 * i) for i in range(n)]
+        start = len(self.data) - 12 - 20 * n
+        self.index = [struct.unpack_from("<QIII", self.data, start + 20 * i) for i in range(n)]
         self.cache = {}
 
     def get(self, chunk: int, offset: int, length: int) -> bytes:
         if chunk not in self.cache:
-            off, csize, rsize = self.index[chunk]
-            raw = zstandard.ZstdDecompressor().decompress(self.data[off:off + csize], max_output_size=rsize)
+            off, csize, rsize, codec = self.index[chunk]
+            stored = self.data[off:off + csize]
+            raw = stored if codec == 0 else zstandard.ZstdDecompressor().decompress(stored, max_output_size=rsize)
             assert len(raw) == rsize
             self.cache = {chunk: raw}
         return self.cache[chunk][offset:offset + length]

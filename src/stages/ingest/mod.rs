@@ -213,7 +213,7 @@ fn ingest_into(
         let mut streams = BTreeMap::new();
         let mut lossy = sources.iter().any(|s| !s.damage.is_empty());
         for p in plans {
-            let (name, stream) = finish_stream(p, tmp, cfg, &mut problems)?;
+            let (name, stream) = finish_stream(p, cfg, &mut problems)?;
             if stream.decode_errors > 0 {
                 lossy = true;
             }
@@ -301,7 +301,11 @@ fn read_all(
                 });
                 continue;
             }
-            let key = (conn.topic.clone(), ctype.clone(), format!("{:?}", conn.encoding));
+            let key = (
+                conn.topic.clone(),
+                ctype.clone(),
+                format!("{:?}", conn.encoding),
+            );
             if let Some(&pi) = by_topic.get(&key) {
                 routes[conn.id as usize] = Some(pi);
                 total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
@@ -450,18 +454,17 @@ fn read_all(
 
 fn finish_stream(
     p: Plan,
-    tmp: &Path,
     cfg: &IngestConfig,
     problems: &mut Vec<String>,
 ) -> Result<(String, Stream), IngestError> {
     let table_rel = format!("tables/{}.parquet", p.name);
-    p.table.finish()?;
-    let blob_rel = match p.blob {
+    let (_, table_sha256) = p.table.finish()?;
+    let (blob_rel, blob_sha256) = match p.blob {
         Some(b) => {
-            b.finish()?;
-            Some(format!("blobs/{}.ublob", p.name))
+            let (_, _, sha) = b.finish()?;
+            (Some(format!("blobs/{}.ublob", p.name)), Some(sha))
         }
-        None => None,
+        None => (None, None),
     };
     let has_header = p.kind.has_header() && p.header.any_nonzero();
     let clock = match cfg.clock.get(&p.role) {
@@ -503,15 +506,6 @@ fn finish_stream(
             first_ns: r.first_ns,
             last_ns: r.last_ns,
         })
-    };
-    let table_path = tmp.join(&table_rel);
-    let table_sha256 = sha256_file(&table_path).map_err(io_err(&table_path))?.1;
-    let blob_sha256 = match &blob_rel {
-        Some(rel) => {
-            let bp = tmp.join(rel);
-            Some(sha256_file(&bp).map_err(io_err(&bp))?.1)
-        }
-        None => None,
     };
     let stream = Stream {
         topic: p.conn.topic.clone(),
