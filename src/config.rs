@@ -94,7 +94,7 @@ pub struct IngestConfig {
     pub clock: BTreeMap<Role, Clock>,
     /// Target size of an uncompressed blob chunk in bytes.
     pub blob_chunk_bytes: usize,
-    /// zstd level of blob chunks.
+    /// zstd level of blob chunks; 0 stores every chunk raw (fastest, largest).
     pub zstd_level: i32,
     /// UDP port of Velodyne data packets in pcap inputs.
     pub lidar_data_port: u16,

@@ -92,7 +92,9 @@ fn compress_worker(
     let mut raw_left = 0u32;
     for mut chunk in chunks {
         let mut codec = CODEC_RAW;
-        if raw_left > 0 {
+        if level == 0 {
+            // stored raw by request
+        } else if raw_left > 0 {
             raw_left -= 1;
         } else {
             scratch.clear();
@@ -134,7 +136,8 @@ fn compress_worker(
 }
 
 impl BlobWriter {
-    /// Creates a blob file; chunks of about `target` bytes compressed at zstd `level`.
+    /// Creates a blob file; chunks of about `target` bytes compressed at zstd `level`
+    /// (0: every chunk stored raw).
     pub fn create(path: &Path, target: usize, level: i32) -> Result<Self, BlobError> {
         let file = std::fs::File::create(path).map_err(|source| BlobError::Io {
             path: path.to_path_buf(),

@@ -1,2 +1,1 @@
-//! Placeholder until the decode benchmark lands.
 fn main() {}

@@ -287,9 +287,9 @@ impl Calibration {
             .descendants()
             .find(|n| n.has_tag_name("DB"))
             .ok_or_else(|| err("no <DB> element under <boost_serialization>".into()))?;
-        let child = |n: roxmltree::Node<'_, '_>, tag: &str| {
+        fn child<'a, 'i>(n: roxmltree::Node<'a, 'i>, tag: &str) -> Option<roxmltree::Node<'a, 'i>> {
             n.children().find(|c| c.has_tag_name(tag))
-        };
+        }
         let number = |n: roxmltree::Node<'_, '_>, what: &str| -> Result<f64> {
             let t = n.text().unwrap_or("").trim();
             t.parse::<f64>().map_err(|_| {

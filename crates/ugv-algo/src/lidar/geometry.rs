@@ -89,16 +89,21 @@ impl PointBuffer {
 
     /// Appends points `from..` of `other`.
     pub fn extend_from(&mut self, other: &PointBuffer, from: usize) {
-        self.x.extend_from_slice(&other.x[from..]);
-        self.y.extend_from_slice(&other.y[from..]);
-        self.z.extend_from_slice(&other.z[from..]);
-        self.intensity.extend_from_slice(&other.intensity[from..]);
-        self.ring.extend_from_slice(&other.ring[from..]);
-        self.laser.extend_from_slice(&other.laser[from..]);
-        self.time_ns.extend_from_slice(&other.time_ns[from..]);
-        self.azimuth.extend_from_slice(&other.azimuth[from..]);
-        self.range_m.extend_from_slice(&other.range_m[from..]);
-        self.return_type.extend_from_slice(&other.return_type[from..]);
+        self.extend_range(other, from, other.len());
+    }
+
+    /// Appends points `from..to` of `other`.
+    pub fn extend_range(&mut self, other: &PointBuffer, from: usize, to: usize) {
+        self.x.extend_from_slice(&other.x[from..to]);
+        self.y.extend_from_slice(&other.y[from..to]);
+        self.z.extend_from_slice(&other.z[from..to]);
+        self.intensity.extend_from_slice(&other.intensity[from..to]);
+        self.ring.extend_from_slice(&other.ring[from..to]);
+        self.laser.extend_from_slice(&other.laser[from..to]);
+        self.time_ns.extend_from_slice(&other.time_ns[from..to]);
+        self.azimuth.extend_from_slice(&other.azimuth[from..to]);
+        self.range_m.extend_from_slice(&other.range_m[from..to]);
+        self.return_type.extend_from_slice(&other.return_type[from..to]);
     }
 
     /// Moves points `from..` into `dest` (appended) and drops them here.

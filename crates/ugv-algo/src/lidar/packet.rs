@@ -304,6 +304,12 @@ fn header(index: u64, packet: &[u8], strict_mode: bool) -> Result<PacketHeader> 
     })
 }
 
+/// Clockwise step from azimuth `from` to `to` (both in 0..36000), 0.01° units.
+#[inline(always)]
+pub fn azimuth_step(from: u16, to: u16) -> u16 {
+    ((AZIMUTH_UNITS as u32 + to as u32 - from as u32) % AZIMUTH_UNITS as u32) as u16
+}
+
 #[inline(always)]
 fn block_azimuth(packet: &[u8], b: usize) -> u16 {
     u16::from_le_bytes([packet[b * BLOCK_LEN + 2], packet[b * BLOCK_LEN + 3]])
@@ -475,7 +481,7 @@ impl PacketDecoder {
         // Per block: base azimuth and the difference the firings are interpolated over.
         let mut base = [0u16; BLOCKS];
         let mut diff = [0f32; BLOCKS];
-        let wrap = |a: u16, b: u16| ((AZIMUTH_UNITS + a - b) % AZIMUTH_UNITS) as f32;
+        let wrap = |a: u16, b: u16| azimuth_step(b, a) as f32;
         match self.options.interpolation {
             AzimuthInterpolation::NextBlock | AzimuthInterpolation::PacketRate => {
                 let mut gdiff = [0f32; BLOCKS];
@@ -681,10 +687,9 @@ pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<
         last_time = Some(h.device_time_us);
         let step = if h.return_mode == ReturnMode::Dual { 2 } else { 1 };
         for b in (step..BLOCKS).step_by(step) {
-            let d = (AZIMUTH_UNITS + block_azimuth(p, b) - block_azimuth(p, b - step))
-                % AZIMUTH_UNITS;
-            if d < AZIMUTH_UNITS {
-                steps.push(d as f64 / 100.0);
+            let (a0, a1) = (block_azimuth(p, b - step), block_azimuth(p, b));
+            if a0 < AZIMUTH_UNITS && a1 < AZIMUTH_UNITS {
+                steps.push(azimuth_step(a0, a1) as f64 / 100.0);
             }
         }
     }

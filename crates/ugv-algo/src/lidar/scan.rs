@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 
 use crate::lidar::error::{LidarError, Result};
 use crate::lidar::geometry::PointBuffer;
-use crate::lidar::packet::{parse_header, Model, PacketDecoder, PacketInfo, ReturnMode};
+use crate::lidar::packet::{azimuth_step, parse_header, Model, PacketDecoder, ReturnMode};
 use crate::lidar::time::{ClockResolver, ClockStats, ClockSummary};
 
 /// Where in the sweep a scan's timestamp is taken.
@@ -219,7 +219,7 @@ impl Building {
                 self.first_group_ns = group_ns;
             }
             Some(_) => {
-                let step = (36000 + az - self.last_az) % 36000;
+                let step = azimuth_step(self.last_az, az);
                 self.unwrapped += step as f64 / 100.0;
                 if step <= MAX_STEP {
                     self.covered += step as f64 / 100.0;
@@ -256,6 +256,7 @@ pub struct ScanAssembler {
     last_dev: Option<i64>,
     next_index: u64,
     last_len: usize,
+    scratch: PointBuffer,
     stats: AssemblerStats,
 }
 
@@ -290,6 +291,7 @@ impl ScanAssembler {
             last_dev: None,
             next_index: 0,
             last_len: 0,
+            scratch: PointBuffer::with_capacity(384),
             stats: AssemblerStats::default(),
         })
     }
@@ -337,7 +339,7 @@ impl ScanAssembler {
     }
 
     fn cov(&self, az: u16) -> u16 {
-        (36000 + az - self.cut) % 36000
+        azimuth_step(self.cut, az)
     }
 
     fn close(&mut self, partial_end: bool) {
@@ -395,85 +397,55 @@ impl ScanAssembler {
     }
 
     fn push_inner(&mut self, index: u64, packet: &[u8], host_ns: Option<i64>) -> Result<()> {
-        let header = match parse_header(index, packet) {
-            Ok(h) => h,
-            // HDL-32E firmware may leave the return-mode byte unset; the decoder copes.
-            Err(LidarError::ReturnMode { .. }) if self.decoder.model() == Model::Hdl32e => {
-                crate::lidar::packet::PacketHeader {
-                    device_time_us: u32::from_le_bytes([
-                        packet[1200],
-                        packet[1201],
-                        packet[1202],
-                        packet[1203],
-                    ]),
-                    return_mode: ReturnMode::Strongest,
-                    product_id: packet[1205],
+        // Decode before touching any state: a bad packet leaves the stream as it was.
+        let device_us = parse_header(index, packet)
+            .map(|h| h.device_time_us)
+            .or_else(|e| match e {
+                // HDL-32E firmware may leave the return-mode byte unset; the decoder copes.
+                LidarError::ReturnMode { .. } if self.decoder.model() == Model::Hdl32e => {
+                    Ok(u32::from_le_bytes([packet[1200], packet[1201], packet[1202], packet[1203]]))
                 }
-            }
-            Err(e) => return Err(e),
-        };
+                e => Err(e),
+            })?;
         let mut resolver = self.resolver.clone();
-        let dev = resolver.resolve(header.device_time_us, host_ns);
+        let dev = resolver.resolve(device_us, host_ns);
         let packet_time = match self.cfg.time_base {
             TimeBase::Device => dev,
             TimeBase::Host => host_ns.unwrap_or(dev),
         };
-
-        // Decode first: a bad packet must leave the stream state untouched.
-        let mode_changed = self
-            .current
-            .as_ref()
-            .is_some_and(|b| b.return_mode != header.return_mode);
-        let mut scratch_owner = None;
-        let (buf, from) = match (&mut self.current, mode_changed) {
-            (Some(b), false) => {
-                let from = b.points.len();
-                (&mut b.points, from)
-            }
-            _ => (scratch_owner.insert(PointBuffer::with_capacity(384)), 0),
-        };
-        let info = match self.decoder.decode(index, packet, packet_time, buf) {
-            Ok(i) => i,
-            Err(e) => {
-                buf.truncate(from);
-                return Err(e);
-            }
-        };
+        self.scratch.clear();
+        let info = self.decoder.decode(index, packet, packet_time, &mut self.scratch)?;
         self.resolver = resolver;
         if let Some(h) = host_ns {
             self.clock.push(h, dev);
         }
+        let mode = info.header.return_mode;
 
-        let nominal = self.decoder.model().packet_spacing_ns(header.return_mode);
+        let nominal = self.decoder.model().packet_spacing_ns(mode);
         let mut missing = 0u32;
-        let mut split = mode_changed;
+        let mut split = self.current.as_ref().is_some_and(|b| b.return_mode != mode);
         if let Some(last) = self.last_dev {
             let dt = dev - last;
             if dt < 0 || dt as f64 >= self.cfg.split_gap_ms * 1e6 {
                 split = true;
+                self.stats.split_gaps += 1;
             } else if dt as f64 > self.cfg.gap_tolerance * nominal as f64 {
                 missing = ((dt as f64 / nominal as f64).round() as u32).saturating_sub(1);
             }
         }
         self.last_dev = Some(dev);
         if split {
-            self.stats.split_gaps += u64::from(!mode_changed);
-            if let Some(s) = scratch_owner.as_mut() {
-                // Points went to scratch already (mode change); nothing to move.
-                let _ = s;
-            } else if let Some(b) = self.current.as_mut() {
-                let mut moved = PointBuffer::with_capacity(info.points());
-                b.points.split_off_into(from, &mut moved);
-                scratch_owner = Some(moved);
-            }
             self.close(true);
             self.prev_cov = None;
             self.prev_last_az = None;
+            missing = 0;
         }
         self.stats.missing_packets += missing as u64;
 
-        // Firing groups where a new scan begins.
+        // Firing groups where a new scan begins (block cuts), or whether this packet is the
+        // last of its scan (packet cuts).
         let mut cuts = [false; 12];
+        let mut ends_scan = false;
         match self.cfg.granularity {
             CutGranularity::Block => {
                 for (g, cut) in cuts.iter_mut().enumerate().take(info.groups) {
@@ -486,62 +458,28 @@ impl ScanAssembler {
             }
             CutGranularity::Packet => {
                 let c = self.cov(info.group_azimuth[info.groups - 1]);
-                // A packet-level cut ends the scan after this packet: handled below.
-                self.prev_cov = match self.prev_cov {
-                    Some(p) if p > 18000 && c < p => {
-                        self.place(&info, &cuts, scratch_owner, from, host_ns, dev, missing);
-                        self.close(false);
-                        self.prev_last_az = Some(info.group_azimuth[info.groups - 1]);
-                        return Ok(());
-                    }
-                    _ => Some(c),
-                };
+                ends_scan = self.prev_cov.is_some_and(|p| p > 18000 && c < p);
+                self.prev_cov = Some(c);
             }
         }
-        self.place(&info, &cuts, scratch_owner, from, host_ns, dev, missing);
-        self.prev_last_az = Some(info.group_azimuth[info.groups - 1]);
-        Ok(())
-    }
 
-    /// Distributes a decoded packet's groups over the current and new scans.
-    #[allow(clippy::too_many_arguments)]
-    fn place(
-        &mut self,
-        info: &PacketInfo,
-        cuts: &[bool; 12],
-        scratch: Option<PointBuffer>,
-        from: usize,
-        host_ns: Option<i64>,
-        dev: i64,
-        missing: u32,
-    ) {
-        let mode = info.header.return_mode;
-        // The decoded points live either in the current scan (from `from`) or in `scratch`.
-        let (mut src, base) = match scratch {
-            Some(s) => (s, 0usize),
-            None => {
-                let b = self.current.as_mut().expect("decoded into the current scan");
-                let mut tail = PointBuffer::with_capacity(info.points());
-                b.points.split_off_into(from, &mut tail);
-                (tail, from)
-            }
-        };
         // Missing packets before this one: split between the scans on each side of a cut
         // in proportion to the azimuth arc the gap spans on each side.
         let mut missing_before = missing;
         if missing > 0 && cuts[0] {
             if let Some(prev) = self.prev_last_az {
-                let arc = (36000 + info.group_azimuth[0] - prev) % 36000;
-                let to_cut = (36000 + self.cut - prev) % 36000;
+                let arc = azimuth_step(prev, info.group_azimuth[0]);
+                let to_cut = azimuth_step(prev, self.cut);
                 if arc > 0 {
-                    missing_before =
-                        ((missing as f64 * to_cut as f64 / arc as f64).round() as u32).min(missing);
+                    missing_before = ((missing as f64 * to_cut as f64 / arc as f64).round()
+                        as u32)
+                        .min(missing);
                 }
             }
         }
         let period = self.decoder.model().group_period_ns();
+        let base = info.group_start[0];
         let mut g = 0;
-        let mut first_segment = true;
         while g < info.groups {
             let mut end = g + 1;
             while end < info.groups && !cuts[end] {
@@ -552,42 +490,31 @@ impl ScanAssembler {
                     b.missing += missing_before;
                 }
                 self.close(false);
-                let b = self.open(false, mode);
-                b.missing += missing - missing_before;
-            } else if self.current.is_none() {
-                let partial = true;
-                let b = self.open(partial, mode);
-                b.missing += missing;
-            } else if first_segment {
-                self.current.as_mut().expect("open").missing += missing;
+                self.open(false, mode).missing += missing - missing_before;
+            } else if g == 0 {
+                match self.current.as_mut() {
+                    Some(b) => b.missing += missing,
+                    None => self.open(true, mode).missing += missing,
+                }
             }
-            first_segment = false;
-            let b = self.current.as_mut().expect("open");
+            let b = self.current.as_mut().expect("a scan is open");
             b.add_packet(host_ns, dev);
             let start = b.points.len();
             let (s, e) = (info.group_start[g] - base, info.group_start[end] - base);
-            b.points.x.extend_from_slice(&src.x[s..e]);
-            b.points.y.extend_from_slice(&src.y[s..e]);
-            b.points.z.extend_from_slice(&src.z[s..e]);
-            b.points.intensity.extend_from_slice(&src.intensity[s..e]);
-            b.points.ring.extend_from_slice(&src.ring[s..e]);
-            b.points.laser.extend_from_slice(&src.laser[s..e]);
-            b.points.time_ns.extend_from_slice(&src.time_ns[s..e]);
-            b.points.azimuth.extend_from_slice(&src.azimuth[s..e]);
-            b.points.range_m.extend_from_slice(&src.range_m[s..e]);
-            b.points.return_type.extend_from_slice(&src.return_type[s..e]);
+            b.points.extend_range(&self.scratch, s, e);
             b.note_points(start);
-            let t0 = if self.cfg.time_base == TimeBase::Host {
-                host_ns.unwrap_or(dev)
-            } else {
-                dev
-            };
             for gg in g..end {
-                b.add_group(info.group_azimuth[gg], t0 + gg as i64 * period);
+                b.add_group(info.group_azimuth[gg], packet_time + gg as i64 * period);
             }
             g = end;
         }
-        src.clear();
+        if ends_scan {
+            self.close(false);
+            // The next packet begins a scan at the cut, not a partial one.
+            self.open(false, mode);
+        }
+        self.prev_last_az = Some(info.group_azimuth[info.groups - 1]);
+        Ok(())
     }
 }
 
@@ -640,7 +567,8 @@ mod tests {
             assert!((s.meta.start_azimuth_deg - 180.0).abs() < 0.4);
             assert!(s.meta.first_point_ns < s.meta.last_point_ns);
             assert_eq!(s.meta.stamp_ns, s.meta.last_point_ns);
-            assert!(s.points.azimuth.iter().all(|&a| a < 17_990 || a >= 18_000));
+            assert!(s.points.azimuth[0] >= 18_000);
+            assert!(*s.points.azimuth.last().unwrap() < 18_000);
         }
         let total: usize = scans.iter().map(|s| s.meta.points).sum();
         assert_eq!(total, 225 * 384);

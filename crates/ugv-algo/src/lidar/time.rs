@@ -35,7 +35,9 @@ impl ClockResolver {
     /// Device time of a packet, ns since epoch: against `host_ns` when given, else against
     /// the previous packet's device time.
     pub fn resolve(&mut self, device_us: u32, host_ns: Option<i64>) -> i64 {
-        let reference = host_ns.or(self.last_device_ns).unwrap_or(0);
+        let reference = host_ns
+            .or(self.last_device_ns)
+            .unwrap_or(device_us as i64 * 1000);
         let t = resolve_nearest_hour(device_us, reference);
         self.last_device_ns = Some(t);
         t
