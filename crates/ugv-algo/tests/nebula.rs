@@ -6,7 +6,8 @@
 //! How nebula builds that cloud, reproduced here: packets are decoded in stream order and the
 //! cloud runs from one azimuth wrap to the next (scan_phase 0 = our cut at 0° with block
 //! granularity, which starts it in the 3rd message's last packet), keeping firings with
-//! azimuth ≤ 359.00° (cloud_max_angle). Its VLP-16 decoder interpolates azimuths its own way
+//! azimuth ≤ 359.00° (cloud_max_angle) and leaving the firings of the last block that passed
+//! 0° to the next cloud (nebula cuts per point). Its VLP-16 decoder interpolates azimuths its own way
 //! ([`AzimuthInterpolation::Nebula`]); with our default interpolation the points that
 //! nebula does not interpolate differ, all others agree within 1 mm (checked below too).
 
@@ -129,9 +130,14 @@ fn nebula_cloud(
     scans.extend(std::iter::from_fn(|| asm.finish()));
     let last_cut = scans.iter().rposition(|s| !s.meta.partial_end).unwrap();
     let scan = scans.swap_remove(last_cut);
-    let keep = (0..scan.points.len())
+    let mut keep: Vec<usize> = (0..scan.points.len())
         .filter(|&i| scan.points.azimuth[i] <= 35_900)
         .collect();
+    // nebula cuts at the point level: firings of the last block that already passed 0° go
+    // to the next cloud (its get_pointcloud pops trailing points below 2°).
+    while keep.last().is_some_and(|&i| scan.points.azimuth[i] < 200) {
+        keep.pop();
+    }
     (scan, keep)
 }
 
@@ -165,14 +171,17 @@ fn nebula_vlp16_dual_ground_truth() {
 
     let (scan, keep) = nebula_cloud(&msgs, &cal, AzimuthInterpolation::Nebula);
     assert!(!scan.meta.partial_start && !scan.meta.partial_end);
-    assert_eq!(keep.len(), truth.len());
     let p = &scan.points;
-    let mut packet_dev: Vec<i64> = msgs
+    assert_eq!(keep.len(), truth.len());
+    let mut packets: Vec<(i64, &[u8])> = msgs
         .iter()
         .flatten()
-        .map(|(_, d)| u32::from_le_bytes(d[1200..1204].try_into().unwrap()) as i64 * 1000)
+        .map(|(_, d)| {
+            let dev = u32::from_le_bytes(d[1200..1204].try_into().unwrap()) as i64 * 1000;
+            (dev, &d[..])
+        })
         .collect();
-    packet_dev.sort();
+    packets.sort_by_key(|&(t, _)| t);
     let mut max_mm = 0f64;
     let mut max_t_ns = 0i64;
     let mut seen = HashSet::new();
@@ -191,13 +200,18 @@ fn nebula_vlp16_dual_ground_truth() {
         // nebula's time_stamp is relative to the packet's stamp and uses its single-return
         // timing table for dual packets: (2·block + sequence)·55.296 + laser·2.304 µs. Our
         // times are the packet's device time plus the firing offset; the strongest block of
-        // a pair repeats its firing's time.
+        // a pair repeats its firing's time, or is alone when the last return is empty.
         let t_hour = p.time_ns[i].rem_euclid(HOUR_NS);
-        let at = packet_dev.partition_point(|&d| d <= t_hour) - 1;
-        let off = t_hour - packet_dev[at];
+        let at = packets.partition_point(|&(d, _)| d <= t_hour) - 1;
+        let (dev, raw) = packets[at];
+        let off = t_hour - dev;
         let (g, r) = (off / 110_592, off % 110_592);
         let (seq, laser) = (r / 55_296, (r % 55_296) / 2_304);
-        let block = 2 * g + i64::from(!seen.insert(p.time_ns[i]));
+        let ch = (seq * 16 + laser) as usize;
+        let o = (2 * g as usize) * 100 + 4 + ch * 3;
+        let last_raw = u16::from_le_bytes([raw[o], raw[o + 1]]);
+        let from_last_block = seen.insert(p.time_ns[i]) && last_raw as f32 * 0.002 == p.range_m[i];
+        let block = 2 * g + i64::from(!from_last_block);
         let nebula_ns = (2 * block + seq) * 55_296 + laser * 2_304;
         let dt = (t.time_stamp as i64 - nebula_ns).abs();
         max_t_ns = max_t_ns.max(dt);

@@ -1130,7 +1130,29 @@ fn decode_chunk(
         "zstd" | "lz4" => {
             scratch.clear();
             scratch.reserve(h.uncompressed_size.min(MAX_RESERVE) as usize);
-            let res = if h.compression == "zstd" {
+            let bulk = complete
+                && h.compression == "zstd"
+                && h.uncompressed_size <= MAX_RESERVE
+                && h.uncompressed_size <= (data.len() as u64).saturating_mul(64);
+            // A complete chunk decodes in one call into a buffer of the declared size
+            // (bounded above): about twice as fast as the streaming decoder. If that fails,
+            // the streaming decoder below recovers whatever prefix does decode.
+            let bulk_ok = bulk && {
+                scratch.resize(h.uncompressed_size as usize, 0);
+                match zstd::bulk::decompress_to_buffer(data, &mut scratch[..]) {
+                    Ok(n) => {
+                        scratch.truncate(n);
+                        true
+                    }
+                    Err(_) => {
+                        scratch.clear();
+                        false
+                    }
+                }
+            };
+            let res = if bulk_ok {
+                Ok(scratch.len())
+            } else if h.compression == "zstd" {
                 match zstd::stream::read::Decoder::with_buffer(data) {
                     // The default 128 MiB window cap stays: a garbled frame header must not
                     // make the decoder allocate gigabytes.
@@ -1246,60 +1268,10 @@ fn decode_chunk(
     }
 }
 
-// ---------------------------------------------------------------------------------------
-// CRC-32 (IEEE, as MCAP uses), slicing-by-8.
-
-const CRC_TABLES: [[u32; 256]; 8] = crc_tables();
-
-const fn crc_tables() -> [[u32; 256]; 8] {
-    let mut t = [[0u32; 256]; 8];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-            k += 1;
-        }
-        t[0][i] = c;
-        i += 1;
-    }
-    let mut i = 0;
-    while i < 256 {
-        let mut j = 1;
-        while j < 8 {
-            t[j][i] = (t[j - 1][i] >> 8) ^ t[0][(t[j - 1][i] & 0xFF) as usize];
-            j += 1;
-        }
-        i += 1;
-    }
-    t
-}
-
+// CRC-32 (IEEE), as MCAP uses.
 fn crc32(data: &[u8]) -> u32 {
-    let t = &CRC_TABLES;
-    let mut crc = !0u32;
-    let mut chunks = data.chunks_exact(8);
-    for c in &mut chunks {
-        let lo = u32::from_le_bytes([c[0], c[1], c[2], c[3]]) ^ crc;
-        let hi = u32::from_le_bytes([c[4], c[5], c[6], c[7]]);
-        crc = t[7][(lo & 0xFF) as usize]
-            ^ t[6][((lo >> 8) & 0xFF) as usize]
-            ^ t[5][((lo >> 16) & 0xFF) as usize]
-            ^ t[4][(lo >> 24) as usize]
-            ^ t[3][(hi & 0xFF) as usize]
-            ^ t[2][((hi >> 8) & 0xFF) as usize]
-            ^ t[1][((hi >> 16) & 0xFF) as usize]
-            ^ t[0][(hi >> 24) as usize];
-    }
-    for &b in chunks.remainder() {
-        crc = t[0][((crc ^ u32::from(b)) & 0xFF) as usize] ^ (crc >> 8);
-    }
-    !crc
+    // SIMD (PCLMULQDQ) CRC: the table-driven one cost a third of a chunk's decode time.
+    crc32fast::hash(data)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1477,10 +1449,17 @@ mod tests {
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
         assert_eq!(crc32(b""), 0);
         let long: Vec<u8> = (0..1000u32).map(|i| (i * 7 + 3) as u8).collect();
-        // Same value byte-at-a-time and sliced.
+        // Same value as the bitwise definition.
         let mut crc = !0u32;
         for &b in &long {
-            crc = CRC_TABLES[0][((crc ^ u32::from(b)) & 0xFF) as usize] ^ (crc >> 8);
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 {
+                    0xEDB8_8320 ^ (crc >> 1)
+                } else {
+                    crc >> 1
+                };
+            }
         }
         assert_eq!(crc32(&long), !crc);
     }

@@ -282,7 +282,13 @@ impl Calibration {
     pub fn from_veloview_xml(text: &str) -> Result<Self> {
         const F: &str = "veloview-xml";
         let err = |what: String| LidarError::Calibration { format: F, what };
-        let doc = roxmltree::Document::parse(text).map_err(|e| err(format!("not XML: {e}")))?;
+        // VeloView files start with `<!DOCTYPE boost_serialization>`.
+        let opts = roxmltree::ParsingOptions {
+            allow_dtd: true,
+            ..roxmltree::ParsingOptions::default()
+        };
+        let doc = roxmltree::Document::parse_with_options(text, opts)
+            .map_err(|e| err(format!("not XML: {e}")))?;
         let db = doc
             .descendants()
             .find(|n| n.has_tag_name("DB"))

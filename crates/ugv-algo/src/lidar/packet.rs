@@ -12,6 +12,7 @@
 //! 1.152 µs per laser). VLP-32C: one firing per block, lasers fire in pairs (55.296 µs,
 //! 2.304 µs per pair).
 //!
+//! A block azimuth of 36000 (a full turn, written by some firmware) is read as 0.
 //! Azimuth interpolation ([`AzimuthInterpolation`]) is per firing and rounded to 0.01°, as
 //! every reference decoder does; decoding appends to a caller-provided [`PointBuffer`] and
 //! allocates nothing per point.
@@ -441,6 +442,10 @@ impl PacketDecoder {
                 });
             }
             *a = block_azimuth(packet, b);
+            // Some VLP-16 firmware reports a full turn as 36000 (seen in VeloView's sample).
+            if *a == AZIMUTH_UNITS {
+                *a = 0;
+            }
             if *a >= AZIMUTH_UNITS {
                 return Err(LidarError::BlockAzimuth {
                     index,
@@ -687,7 +692,7 @@ pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<
         last_time = Some(h.device_time_us);
         let step = if h.return_mode == ReturnMode::Dual { 2 } else { 1 };
         for b in (step..BLOCKS).step_by(step) {
-            let (a0, a1) = (block_azimuth(p, b - step), block_azimuth(p, b));
+            let (a0, a1) = (block_azimuth(p, b - step) % AZIMUTH_UNITS, block_azimuth(p, b) % AZIMUTH_UNITS);
             if a0 < AZIMUTH_UNITS && a1 < AZIMUTH_UNITS {
                 steps.push(azimuth_step(a0, a1) as f64 / 100.0);
             }
@@ -863,7 +868,7 @@ pub(crate) mod tests {
         p[102] ^= 1;
         assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::DualPair { .. })));
         let mut p = synth(0, 40, 5000, 0, 0x37);
-        p[2..4].copy_from_slice(&36000u16.to_le_bytes());
+        p[2..4].copy_from_slice(&36001u16.to_le_bytes());
         assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::BlockAzimuth { .. })));
         assert!(out.is_empty());
     }
