@@ -8,16 +8,20 @@ alternating A B A B ... so machine drift hits both sides alike:
   ugv-ingest     ugvdata ingest FILE --out TMP --force          (whole file → drive store)
   ugv-small      ugvdata ingest FILE --topic <small topics>     (IMU, odometry, TF, Twist decoded)
   ugv-info       ugvdata info FILE --json                       (index only)
+  ugv-read       read_decode FILE --raw                         (every message's bytes, no output)
+  ugv-decode     read_decode FILE --types <small types>         (read + typed decode of small messages)
   peer-raw       rosbags / mcap reader: every message's raw bytes
   peer-small     rosbags AnyReader: deserialise the small-message topics only
 
 and prints the median wall time, MB/s, messages/s, peak RSS and ugvdata/peer ratios.
 Usage: bench/ingest_vs_peers.py DRIVE_DIR [--ugvdata target/release/ugvdata] [--repeat 3]
+       (build first: cargo build --release && cargo build --release -p ugv-formats --example read_decode)
 Python: a venv with `rosbags` and `mcap` (../shared/peers/requirements-peers.txt).
 """
 from __future__ import annotations
 
 import argparse
+import shutil
 import json
 import statistics
 import subprocess
@@ -77,13 +81,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("drive", type=Path)
     ap.add_argument("--ugvdata", default="target/release/ugvdata")
+    ap.add_argument("--read-decode", default="target/release/examples/read_decode")
     ap.add_argument("--python", default=sys.executable)
+    ap.add_argument("--out-dir", default="/dev/shm", help="where drive stores are written (tmpfs keeps disk writeback out of the figures)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
 
     inputs = [p for p in (a.drive / "drive.bag", a.drive / "drive_ros2.mcap") if p.exists()]
-    tmp = Path(tempfile.mkdtemp(prefix="ugv-bench-"))
+    tmp = Path(tempfile.mkdtemp(prefix="ugv-bench-", dir=a.out_dir))
     results = {}
     for f in inputs:
         size_mb = f.stat().st_size / 1e6
@@ -99,6 +105,8 @@ def main() -> None:
             "ugv-ingest": [a.ugvdata, "ingest", str(f), "--out", str(tmp / "d"), "--force"],
             "ugv-small": [a.ugvdata, "ingest", str(f), "--out", str(tmp / "s"), "--force", *topic_args],
             "ugv-info": [a.ugvdata, "info", str(f), "--json"],
+            "ugv-read": [a.read_decode, str(f), "--raw"],
+            "ugv-decode": [a.read_decode, str(f), "--types", ",".join(SMALL_TYPES)],
             "peer-raw": [a.python, "-c", PEER_RAW, str(f)],
             "peer-small": [a.python, "-c", PEER_SMALL, str(f), ",".join(SMALL_TYPES)],
         }
@@ -121,6 +129,9 @@ def main() -> None:
             "small_msgs_s": round(n_small / med["ugv-small"]),
             "peer_small_msgs_s": round(n_small / med["peer-small"]),
             "small_speedup_vs_peer": round(med["peer-small"] / med["ugv-small"], 2),
+            "read_speedup_vs_peer_raw": round(med["peer-raw"] / med["ugv-read"], 2),
+            "decode_msgs_s": round(n_small / med["ugv-decode"]),
+            "decode_speedup_vs_peer": round(med["peer-small"] / med["ugv-decode"], 2),
         }
         results[f.name] = r
         print(f"\n== {f.name}: {r['size_mb']} MB, {total} messages ({n_small} small)")
@@ -128,8 +139,11 @@ def main() -> None:
             print(f"  {k:11} median {med[k]:8.3f} s   peak RSS {rss[k]:6d} MiB")
         print(f"  ingest: {r['ingest_mb_s']} MB/s, {r['ingest_msgs_s']} msgs/s, "
               f"{r['ingest_vs_cat']}x the time of cat, {r['ingest_speedup_vs_peer_raw']}x faster than the peer's raw read")
-        print(f"  small-message decode: {r['small_msgs_s']} msgs/s vs peer {r['peer_small_msgs_s']} msgs/s "
-              f"= {r['small_speedup_vs_peer']}x")
+        print(f"  ingest of the small topics only: {r['small_msgs_s']} msgs/s vs peer deserialising them "
+              f"{r['peer_small_msgs_s']} msgs/s = {r['small_speedup_vs_peer']}x (ingest also hashes the whole input)")
+        print(f"  read every message: {r['read_speedup_vs_peer_raw']}x the peer's raw read")
+        print(f"  read + decode small messages: {r['decode_msgs_s']} msgs/s = {r['decode_speedup_vs_peer']}x the peer")
+    shutil.rmtree(tmp, ignore_errors=True)
     if a.json:
         a.json.write_text(json.dumps(results, indent=1) + "\n")
 
