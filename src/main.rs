@@ -135,19 +135,32 @@ fn progress(enabled: bool, what: &str) -> ProgressBar {
 fn drive_info(dir: &std::path::Path, json: bool) -> anyhow::Result<i32> {
     let p = dir.join("drive.json");
     let text = fs_err::read_to_string(&p)?;
-    let m: ugvdata::store::manifest::DriveManifest =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a drive manifest", p.display()))?;
+    let m: ugvdata::store::manifest::DriveManifest = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a drive manifest", p.display()))?;
     if json {
         print_out(&(serde_json::to_string_pretty(&m)? + "\n"))?;
     } else {
-        let mut s = format!("drive store: {}\ninputs hash: {}\n", dir.display(), m.inputs_hash);
+        let mut s = format!(
+            "drive store: {}\ninputs hash: {}\n",
+            dir.display(),
+            m.inputs_hash
+        );
         for src in &m.sources {
-            s += &format!("source:      {} ({}, {} messages)\n", src.path, src.format, src.messages);
+            s += &format!(
+                "source:      {} ({}, {} messages)\n",
+                src.path, src.format, src.messages
+            );
         }
         s += "streams:\n";
         for (name, st) in &m.streams {
-            let rate = st.rate_hz.map(|r| format!("{r:8.2} Hz")).unwrap_or_default();
-            s += &format!("  {name:20} {:>8} msgs {rate}  {} [{}] clock {}\n", st.count, st.topic, st.kind, st.clock);
+            let rate = st
+                .rate_hz
+                .map(|r| format!("{r:8.2} Hz"))
+                .unwrap_or_default();
+            s += &format!(
+                "  {name:20} {:>8} msgs {rate}  {} [{}] clock {}\n",
+                st.count, st.topic, st.kind, st.clock
+            );
         }
         for p in &m.problems {
             s += &format!("problem: {p}\n");

@@ -7,8 +7,11 @@ use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
 
-/// Rows per Parquet row group.
+/// Rows per Parquet row group, at most.
 pub const BATCH_ROWS: usize = 65_536;
+/// Buffered bytes (estimated) that also end a row group, so wide rows (covariances) keep
+/// memory flat from the first minutes of a drive on.
+pub const BATCH_BYTES: usize = 4 << 20;
 
 /// One column being filled.
 pub enum Col {
@@ -35,6 +38,17 @@ impl Col {
             Col::F64(v) => v.len(),
             Col::Str(v) => v.len(),
             Col::ListF64(_, ends) => ends.len(),
+        }
+    }
+
+    fn approx_bytes(&self) -> usize {
+        match self {
+            Col::U64(v) => v.len() * 8,
+            Col::I64(v) => v.len() * 16,
+            Col::U32(v) => v.len() * 4,
+            Col::F64(v) => v.len() * 8,
+            Col::Str(v) => v.len() * 32,
+            Col::ListF64(vals, ends) => vals.len() * 8 + ends.len() * 8,
         }
     }
 
@@ -93,6 +107,11 @@ impl Table {
     /// Rows buffered.
     pub fn len(&self) -> usize {
         self.cols.first().map_or(0, Col::len)
+    }
+
+    /// Estimated bytes buffered.
+    pub fn approx_bytes(&self) -> usize {
+        self.cols.iter().map(Col::approx_bytes).sum()
     }
 
     /// True when no rows are buffered.
@@ -268,7 +287,9 @@ impl TableWriter {
 
     /// Writes a row group when the buffer is full; call after each pushed row.
     pub fn maybe_flush(&mut self) -> Result<(), TableError> {
-        if self.table.len() >= BATCH_ROWS {
+        let rows = self.table.len();
+        // Checking the byte estimate every 256 rows keeps this call cheap.
+        if rows >= BATCH_ROWS || (rows % 256 == 0 && self.table.approx_bytes() >= BATCH_BYTES) {
             self.flush()?;
         }
         Ok(())

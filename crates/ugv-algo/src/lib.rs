@@ -2,4 +2,6 @@
 //! in, no polars, no CLI. [`lidar`] holds the Velodyne stage: packet decoding, calibration,
 //! geometry, clocks, scan assembly and range images.
 
+#![warn(missing_docs)]
+
 pub mod lidar;

@@ -10,7 +10,10 @@ use ugv_algo::lidar::{
     detect_model, Model, PacketDecoder, PpsStatus, Scan, ScanAssembler, ScanConfig,
 };
 
-fn assemble(packets: impl Iterator<Item = (Vec<u8>, Option<i64>)>, cfg: ScanConfig) -> (Vec<Scan>, ScanAssembler) {
+fn assemble(
+    packets: impl Iterator<Item = (Vec<u8>, Option<i64>)>,
+    cfg: ScanConfig,
+) -> (Vec<Scan>, ScanAssembler) {
     let mut asm = ScanAssembler::new(PacketDecoder::builtin(Model::Vlp16), cfg).unwrap();
     let mut scans = Vec::new();
     for (p, host) in packets {
@@ -29,7 +32,12 @@ fn my_pcap_dropped_packets_are_flagged() {
     assert_eq!(pos.len(), 36);
     assert_eq!(report.skipped.get("arp"), Some(&1));
     assert_eq!(report.damage.len(), 1, "truncated last record");
-    assert_eq!(detect_model(data.iter().map(|p| &p.data[..])).unwrap().model, Model::Vlp16);
+    assert_eq!(
+        detect_model(data.iter().map(|p| &p.data[..]))
+            .unwrap()
+            .model,
+        Model::Vlp16
+    );
 
     // Position packets: PPS locked, a valid GPRMC fix over Lviv dated 2021-05-20.
     for p in &pos {
@@ -59,7 +67,10 @@ fn my_pcap_dropped_packets_are_flagged() {
     let st = asm.stats();
     // The two holes are longer than 100 ms (a revolution): each ends a scan.
     assert_eq!(st.split_gaps, 2, "{st:?}");
-    assert!(scans.iter().all(|s| !s.meta.complete), "no scan of my.pcap is whole");
+    assert!(
+        scans.iter().all(|s| !s.meta.complete),
+        "no scan of my.pcap is whole"
+    );
     assert_eq!(scans.iter().map(|s| s.meta.points).sum::<usize>(), 15744);
     assert_eq!(scans.iter().filter(|s| s.meta.partial_end).count(), 3);
 
@@ -89,14 +100,20 @@ fn einride_raw_payloads() {
     let bytes = std::fs::read(path).unwrap();
     let packets: Vec<&[u8]> = packets_from_raw_payloads(&bytes).unwrap().collect();
     assert_eq!(packets.len(), 1000);
-    assert_eq!(detect_model(packets.iter().copied()).unwrap().model, Model::Vlp16);
+    assert_eq!(
+        detect_model(packets.iter().copied()).unwrap().model,
+        Model::Vlp16
+    );
     let (scans, asm) = assemble(
         packets.iter().map(|p| (p.to_vec(), None)),
         ScanConfig::default(),
     );
     assert_eq!(asm.stats().bad_packets, 0);
     assert_eq!(asm.stats().missing_packets, 0);
-    assert!(asm.clock_summary().is_none(), "no host clock in raw payloads");
+    assert!(
+        asm.clock_summary().is_none(),
+        "no host clock in raw payloads"
+    );
     let complete: Vec<&Scan> = scans.iter().filter(|s| s.meta.complete).collect();
     eprintln!(
         "einride: {} scans, {} complete, packets per complete scan {:?}",
@@ -115,7 +132,10 @@ fn einride_raw_payloads() {
         assert!((0.095..0.105).contains(&span), "{span}");
     }
     // Device times are µs past an unknown hour, followed by continuity.
-    let all: Vec<i64> = scans.iter().flat_map(|s| s.points.time_ns.iter().copied()).collect();
+    let all: Vec<i64> = scans
+        .iter()
+        .flat_map(|s| s.points.time_ns.iter().copied())
+        .collect();
     assert!(all.windows(2).all(|w| w[0] <= w[1]));
     // A truncated dump is an error naming the leftover bytes.
     let e = packets_from_raw_payloads(&bytes[..bytes.len() - 7]).unwrap_err();

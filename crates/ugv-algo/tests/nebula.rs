@@ -14,16 +14,13 @@
 mod common;
 
 use std::collections::HashSet;
-use std::ops::ControlFlow;
 
 use ugv_algo::lidar::packet::DecoderOptions;
+use ugv_algo::lidar::time::HOUR_NS;
 use ugv_algo::lidar::{
     AzimuthInterpolation, Calibration, CutGranularity, Model, PacketDecoder, RangeFilter,
     ReturnType, Scan, ScanAssembler, ScanConfig, TimeBase,
 };
-use ugv_formats::msg::{decode_typed, Typed, TypedKind};
-use ugv_algo::lidar::time::HOUR_NS;
-use ugv_formats::Filter;
 
 struct PcdPoint {
     xyz: [f32; 3],
@@ -69,35 +66,6 @@ fn read_pcd(bytes: &[u8]) -> Vec<PcdPoint> {
             time_stamp: u32::from_le_bytes(r[28..32].try_into().unwrap()),
         })
         .collect()
-}
-
-/// The bag's VelodyneScan messages as (packet stamp ns, packet bytes) lists.
-fn read_bag(dir: &std::path::Path) -> Vec<Vec<(i64, Vec<u8>)>> {
-    let mut reader = ugv_formats::open(dir).unwrap();
-    let conns = reader.connections().to_vec();
-    let mut scans = Vec::new();
-    let filter = Filter {
-        topics: Some(vec!["/velodyne_packets".into()]),
-        ..Filter::default()
-    };
-    reader
-        .read(&filter, &mut |m| {
-            let c = &conns[m.connection as usize];
-            let Typed::VelodyneScan(s) =
-                decode_typed(TypedKind::VelodyneScan, c.encoding, &m.data).unwrap()
-            else {
-                panic!("not a VelodyneScan");
-            };
-            scans.push(
-                s.packets
-                    .iter()
-                    .map(|p| (p.stamp_ns, p.data.to_vec()))
-                    .collect(),
-            );
-            ControlFlow::Continue(())
-        })
-        .unwrap();
-    scans
 }
 
 /// nebula's cloud for the last message: the last scan that ends at a cut, cloud_max_angle
@@ -164,10 +132,13 @@ fn nebula_vlp16_dual_ground_truth() {
     let truth = read_pcd(&std::fs::read(pcd).unwrap());
     assert_eq!(truth.len(), 14831);
     let cal = Calibration::from_ros_yaml(&std::fs::read_to_string(yaml).unwrap()).unwrap();
-    let msgs = read_bag(&bag);
+    let msgs = common::read_velodyne_scans(&bag);
     assert_eq!(msgs.len(), 4);
     assert_eq!(msgs[3].len(), 150);
-    assert!(msgs.iter().flatten().all(|(_, d)| d[1204] == 0x39 && d[1205] == 0x22));
+    assert!(msgs
+        .iter()
+        .flatten()
+        .all(|(_, d)| d[1204] == 0x39 && d[1205] == 0x22));
 
     let (scan, keep) = nebula_cloud(&msgs, &cal, AzimuthInterpolation::Nebula);
     assert!(!scan.meta.partial_start && !scan.meta.partial_end);
@@ -185,6 +156,7 @@ fn nebula_vlp16_dual_ground_truth() {
     let mut max_mm = 0f64;
     let mut max_t_ns = 0i64;
     let mut seen = HashSet::new();
+    let mut blocks = Vec::with_capacity(keep.len());
     for (k, (&i, t)) in keep.iter().zip(&truth).enumerate() {
         let err = (0..3)
             .map(|a| ([p.x[i], p.y[i], p.z[i]][a] as f64 - t.xyz[a] as f64).abs())
@@ -196,7 +168,11 @@ fn nebula_vlp16_dual_ground_truth() {
         assert_eq!(p.return_type[i].nebula_code(), t.return_type, "point {k}");
         assert!((p.range_m[i] - t.distance).abs() < 1e-6, "point {k}");
         let az = (p.azimuth[i] as f64 * 0.01).to_radians();
-        assert!((az - t.azimuth as f64).abs() < 1e-6, "point {k}: {az} vs {}", t.azimuth);
+        assert!(
+            (az - t.azimuth as f64).abs() < 1e-6,
+            "point {k}: {az} vs {}",
+            t.azimuth
+        );
         // nebula's time_stamp is relative to the packet's stamp and uses its single-return
         // timing table for dual packets: (2·block + sequence)·55.296 + laser·2.304 µs. Our
         // times are the packet's device time plus the firing offset; the strongest block of
@@ -212,6 +188,7 @@ fn nebula_vlp16_dual_ground_truth() {
         let last_raw = u16::from_le_bytes([raw[o], raw[o + 1]]);
         let from_last_block = seen.insert(p.time_ns[i]) && last_raw as f32 * 0.002 == p.range_m[i];
         let block = 2 * g + i64::from(!from_last_block);
+        blocks.push(block);
         let nebula_ns = (2 * block + seq) * 55_296 + laser * 2_304;
         let dt = (t.time_stamp as i64 - nebula_ns).abs();
         max_t_ns = max_t_ns.max(dt);
@@ -224,7 +201,11 @@ fn nebula_vlp16_dual_ground_truth() {
     );
 
     // Return types as nebula counts them: 6 identical, 4/5/9/10 the two halves of a pair.
-    let count = |c: u8| keep.iter().filter(|&&i| p.return_type[i].nebula_code() == c).count();
+    let count = |c: u8| {
+        keep.iter()
+            .filter(|&&i| p.return_type[i].nebula_code() == c)
+            .count()
+    };
     assert_eq!(
         [count(4), count(5), count(6), count(9), count(10)],
         [99, 89, 14455, 89, 99]
@@ -236,21 +217,30 @@ fn nebula_vlp16_dual_ground_truth() {
         14455
     );
 
-    // Our default interpolation: only the firings nebula leaves uninterpolated differ.
+    // Our default interpolation: only the firings nebula leaves uninterpolated (the last
+    // pair of each packet) or shifts (strongest blocks) differ; every other point agrees.
     let (own, own_keep) = nebula_cloud(&msgs, &cal, AzimuthInterpolation::NextBlock);
-    let mut agree = 0;
-    for (&i, t) in own_keep.iter().zip(&truth) {
-        let q = &own.points;
-        let err = (0..3)
-            .map(|a| ([q.x[i], q.y[i], q.z[i]][a] - t.xyz[a]).abs())
-            .fold(0.0, f32::max);
-        if err < 1e-3 {
-            agree += 1;
+    let q = &own.points;
+    let by_firing: std::collections::HashMap<(i64, u32), usize> = own_keep
+        .iter()
+        .map(|&i| ((q.time_ns[i], q.range_m[i].to_bits()), i))
+        .collect();
+    let (mut compared, mut worst) = (0, 0f32);
+    for ((&i, t), &block) in keep.iter().zip(&truth).zip(&blocks) {
+        if block % 2 == 1 || block >= 10 {
+            continue;
         }
+        let j = by_firing[&(p.time_ns[i], p.range_m[i].to_bits())];
+        let err = (0..3)
+            .map(|a| ([q.x[j], q.y[j], q.z[j]][a] - t.xyz[a]).abs())
+            .fold(0.0, f32::max);
+        worst = worst.max(err);
+        compared += 1;
     }
     eprintln!(
-        "nebula vs our default interpolation: {agree} of {} points within 1 mm",
-        truth.len()
+        "nebula vs our default interpolation: {compared} interpolated last-return points, max |xyz error| {:.4} mm",
+        worst * 1e3
     );
-    assert!(agree as f64 > 0.85 * truth.len() as f64, "{agree}");
+    assert!(worst < 1e-3, "{worst}");
+    assert!(compared > 12_000, "{compared}");
 }

@@ -1,5 +1,5 @@
 //! Cross-check with the peer decoder velodyne_decoder (Python, C++ core) on every VLP-16
-//! pcap we have: same scans, same points within 1 mm, same per-point times within 1 µs.
+//! pcap we have (and the HDL-32E sample): same scans, same points within 1 mm, same per-point times within 1 µs.
 //!
 //! Runs when `UGVDATA_PYTHON` names a Python with `velodyne_decoder` (CI installs it from
 //! `tests/python/requirements.txt`); otherwise it prints a skip note. The packets are read
@@ -47,7 +47,10 @@ fn read_vd(path: &Path) -> (String, Vec<VdScan>) {
             .map(|k| {
                 let r = &b[o + k * 24..o + k * 24 + 24];
                 let f = |i: usize| f32::from_le_bytes(r[i * 4..i * 4 + 4].try_into().unwrap());
-                ([f(0), f(1), f(2), f(3), f(4)], u16::from_le_bytes([r[20], r[21]]))
+                (
+                    [f(0), f(1), f(2), f(3), f(4)],
+                    u16::from_le_bytes([r[20], r[21]]),
+                )
             })
             .collect();
         o += np * 24;
@@ -69,7 +72,7 @@ fn python() -> Option<PathBuf> {
     ok.then(|| PathBuf::from(py))
 }
 
-fn ours(packets: &[common::Packet], cut: f64) -> Vec<Scan> {
+fn ours(packets: &[common::Packet], cut: f64, model: Model) -> Vec<Scan> {
     let opts = DecoderOptions {
         range: RangeFilter {
             min_m: 0.1,
@@ -77,7 +80,7 @@ fn ours(packets: &[common::Packet], cut: f64) -> Vec<Scan> {
         },
         interpolation: AzimuthInterpolation::PacketRate,
     };
-    let dec = PacketDecoder::new(Model::Vlp16, Calibration::vlp16(), opts).unwrap();
+    let dec = PacketDecoder::new(model, Calibration::builtin(model), opts).unwrap();
     let cfg = ScanConfig {
         cut_azimuth_deg: cut,
         granularity: CutGranularity::Packet,
@@ -102,24 +105,49 @@ fn velodyne_decoder_same_points_and_times() {
         common::skip("UGVDATA_PYTHON is unset or has no velodyne_decoder");
         return;
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peer/velodyne_decoder_points.py");
-    let mut files: Vec<PathBuf> = ["velodyne_example.pcap", "velodyne_vlp16.pcap", "my.pcap"]
-        .iter()
-        .map(|f| common::fixture(&format!("pcap/{f}")))
-        .collect();
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peer/velodyne_decoder_points.py");
+    let mut files: Vec<(PathBuf, Model)> =
+        ["velodyne_example.pcap", "velodyne_vlp16.pcap", "my.pcap"]
+            .iter()
+            .map(|f| (common::fixture(&format!("pcap/{f}")), Model::Vlp16))
+            .collect();
     match common::shared("velodyne-pcap/veloview/vlp-16-test-90deg-1-50-frames.pcap") {
-        Some(p) => files.push(p),
+        Some(p) => files.push((p, Model::Vlp16)),
         None => common::skip("../shared veloview pcap is absent; compared the fixtures only"),
+    }
+    // VLP-32C: packets of nebula's VLP-32C bag (FOV limited to 270°..90°).
+    let vlp32c = common::shared("ros2-bag/nebula_velodyne/vlp32/1713492677464078412");
+    if vlp32c.is_none() {
+        common::skip("../shared nebula VLP-32C bag is absent");
+    }
+    // Mis-named in its repository: an HDL-32E capture.
+    match common::shared("velodyne-pcap/rust-lidar-utils/velodyne_vlp32.pcap") {
+        Some(p) => files.push((p, Model::Hdl32e)),
+        None => common::skip("../shared HDL-32E pcap is absent"),
     }
     let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join("velodyne_decoder");
     std::fs::create_dir_all(&tmp).unwrap();
     let (mut worst_mm, mut worst_us, mut total) = (0f64, 0f64, 0usize);
-    for file in &files {
-        let (packets, _, _) = common::read_pcap(file);
-        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+    let mut inputs: Vec<(String, Vec<common::Packet>, Model)> = files
+        .iter()
+        .map(|(f, m)| {
+            let name = f.file_name().unwrap().to_string_lossy().into_owned();
+            (name, common::read_pcap(f).0, *m)
+        })
+        .collect();
+    if let Some(bag) = vlp32c {
+        let packets = common::read_velodyne_scans(&bag)
+            .into_iter()
+            .flatten()
+            .map(|(host_ns, data)| common::Packet { data, host_ns })
+            .collect();
+        inputs.push(("nebula-vlp32c-bag".into(), packets, Model::Vlp32c));
+    }
+    for (name, packets, model) in &inputs {
         let input = tmp.join(format!("{name}.pkt"));
         let mut blob = b"UGVPKT1\n".to_vec();
-        for p in &packets {
+        for p in packets {
             blob.extend_from_slice(&(p.host_ns as f64 * 1e-9).to_le_bytes());
             blob.extend_from_slice(&p.data);
         }
@@ -134,12 +162,18 @@ fn velodyne_decoder_same_points_and_times() {
                 .arg(&out)
                 .arg("--cut")
                 .arg(cut.to_string())
+                .arg("--model")
+                .arg(match model {
+                    Model::Vlp16 => "VLP16",
+                    Model::Hdl32e => "HDL32E",
+                    Model::Vlp32c => "VLP32C",
+                })
                 .status()
                 .unwrap();
             assert!(st.success(), "{name}: peer script failed");
             let (version, vd) = read_vd(&out);
             assert_eq!(version, "3.1.0");
-            let mine = ours(&packets, cut);
+            let mine = ours(packets, cut, *model);
             assert_eq!(
                 mine.len(),
                 vd.len(),
@@ -151,7 +185,10 @@ fn velodyne_decoder_same_points_and_times() {
             for (s, (m, v)) in mine.iter().zip(&vd).enumerate() {
                 assert_eq!(m.points.len(), v.points.len(), "{name} cut {cut} scan {s}");
                 let stamp_err = (m.meta.last_packet_device_ns as f64 * 1e-9 - v.device_s).abs();
-                assert!(stamp_err < 1e-6, "{name} scan {s}: device stamp off by {stamp_err} s");
+                assert!(
+                    stamp_err < 1e-6,
+                    "{name} scan {s}: device stamp off by {stamp_err} s"
+                );
                 let p = &m.points;
                 for (i, (f, ring)) in v.points.iter().enumerate() {
                     let e = [p.x[i] - f[0], p.y[i] - f[1], p.z[i] - f[2]]
@@ -164,7 +201,10 @@ fn velodyne_decoder_same_points_and_times() {
                     let t_vd = v.device_s + f[4] as f64;
                     let dt = (p.time_ns[i] as f64 * 1e-9 - t_vd).abs();
                     max_us = max_us.max(dt * 1e6);
-                    assert!(dt < 1e-6, "{name} cut {cut} scan {s} point {i}: time off by {dt} s");
+                    assert!(
+                        dt < 1e-6,
+                        "{name} cut {cut} scan {s} point {i}: time off by {dt} s"
+                    );
                 }
                 total += v.points.len();
             }

@@ -113,7 +113,11 @@ fn veloview_vlp16_expectations() {
     assert!(frames[0].meta.partial_start && frames[51].meta.partial_end);
     for f in &frames[1..51] {
         assert!(f.meta.complete, "frame {} {:?}", f.meta.index, f.meta);
-        assert!((f.meta.coverage_deg - 360.0).abs() < 1.0, "{}", f.meta.coverage_deg);
+        assert!(
+            (f.meta.coverage_deg - 360.0).abs() < 1.0,
+            "{}",
+            f.meta.coverage_deg
+        );
     }
     let mut max_err = 0f64;
     for &(f, id, [xv, yv, z], intensity) in &expect.values {
@@ -123,7 +127,10 @@ fn veloview_vlp16_expectations() {
         for (o, e) in ours.iter().zip([xv, yv, z]) {
             max_err = max_err.max((o - e).abs());
             // The file prints 6 significant digits.
-            assert!((o - e).abs() < 1e-5 + e.abs() * 1e-6, "frame {f} point {id}: {ours:?} vs {xv} {yv} {z}");
+            assert!(
+                (o - e).abs() < 1e-5 + e.abs() * 1e-6,
+                "frame {f} point {id}: {ours:?} vs {xv} {yv} {z}"
+            );
         }
         assert_eq!(p.intensity[id], intensity, "frame {f} point {id}");
     }

@@ -12,7 +12,9 @@ use ugv_formats::Filter;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args.first().expect("usage: read_decode FILE [--raw] [--types a,b]");
+    let path = args
+        .first()
+        .expect("usage: read_decode FILE [--raw] [--types a,b]");
     let raw = args.iter().any(|a| a == "--raw");
     let types: Option<Vec<String>> = args
         .iter()

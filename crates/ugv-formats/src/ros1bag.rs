@@ -653,6 +653,9 @@ impl Ros1Bag {
                     s.last_ns = s.last_ns.max(t);
                 }
             }
+            // The index records sit after every chunk: drop the pages this walk touched as
+            // it goes, or a long bag would map a window per chunk.
+            self.map.release(chunk.pos as usize, p);
         }
         Summary {
             topics,
@@ -732,6 +735,9 @@ impl LogReader for Ros1Bag {
         let mut damage = Vec::new();
         if self.indexed {
             let buf: &[u8] = &self.map;
+            // Everything before this offset has been consumed; the index records between
+            // chunks are dropped along with the chunks.
+            let mut released = 0usize;
             for chunk in &self.chunks {
                 let overlaps = filter.start_ns.is_none_or(|s| chunk.end_ns >= s)
                     && filter.end_ns.is_none_or(|e| chunk.start_ns < e);
@@ -761,7 +767,8 @@ impl LogReader for Ros1Bag {
                 {
                     damage.push(self.damage(chunk.pos, what));
                 }
-                self.map.release(pos, rec.end);
+                self.map.release(released.min(pos), rec.end);
+                released = rec.end;
                 if stop.get() {
                     break;
                 }

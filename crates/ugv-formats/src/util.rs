@@ -58,16 +58,21 @@ impl Mapped {
     pub(crate) fn advise_sequential(&self) {
         if let Mapped::Map(m) = self {
             let _ = m.advise(memmap2::Advice::Sequential);
+            let _ = m.advise(memmap2::Advice::NoHugePage);
         }
     }
 
-    /// Drops the pages of `start..end` from this process's resident set once they have been
-    /// consumed, so RSS stays flat however large the file is (the page cache keeps them).
+    /// Drops the pages covering `start..end` from this process's resident set once they have
+    /// been consumed, so RSS stays flat however large the file is (the page cache keeps
+    /// them). Rounds outwards: a page dropped too early only faults in again.
     pub(crate) fn release(&self, start: usize, end: usize) {
         if let Mapped::Map(m) = self {
             const PAGE: usize = 4096;
-            let s = start.div_ceil(PAGE) * PAGE;
-            let e = end.min(m.len()) / PAGE * PAGE;
+            // The kernel maps pages around each fault (fault-around, 64 KiB), which re-maps
+            // the tail of the range released last time: reach back over it.
+            const FAULT_AROUND: usize = 128 << 10;
+            let s = start.saturating_sub(FAULT_AROUND) / PAGE * PAGE;
+            let e = (end.div_ceil(PAGE) * PAGE).min(m.len());
             if e > s {
                 // SAFETY: the mapping is read-only and private to this reader; after
                 // MADV_DONTNEED a later access simply faults the page in again from the file.

@@ -2,7 +2,8 @@
 //!
 //! - [`Calibration::vlp16`]: the VLP-16 manual's table (elevations −15, 1, −13, 3, …, 15°) with
 //!   the manual's per-laser vertical beam offsets (41.91 mm · tan(−elevation), +11.2 … −11.2 mm)
-//!   added to z only, which is what velodyne_decoder does.
+//!   added to z only, which is what velodyne_decoder does. [`Calibration::hdl32e`] and
+//!   [`Calibration::vlp32c`] likewise carry the published elevations and beam heights.
 //! - [`Calibration::from_ros_yaml`]: the ROS `velodyne_pointcloud` / nebula YAML
 //!   (`vert_correction`, `rot_correction` in rad; `dist_correction`, `vert_offset_correction`,
 //!   `horiz_offset_correction` in m; optional `distance_resolution`). Applied with the ROS
@@ -84,6 +85,18 @@ const HDL32E_ELEVATIONS: [f64; 32] = [
     6.67, -13.33, 8.00, -12.00, 9.33, -10.67, 10.67,
 ];
 
+/// HDL-32E beam-origin heights from Velodyne's envelope drawing (86-0106 rev B), metres.
+const HDL32E_VERTICAL_OFFSETS_M: [f64; 32] = [
+    17.17e-3, 4.76e-3, 16.27e-3, 4.07e-3, 15.4e-3, 3.38e-3, 14.54e-3, 2.7e-3, 13.71e-3, 2.02e-3,
+    12.89e-3, 1.35e-3, 12.09e-3, 0.67e-3, 11.31e-3, 0.0, 10.54e-3, -0.67e-3, 9.78e-3, -1.35e-3,
+    9.04e-3, -2.02e-3, 8.3e-3, -2.7e-3, 7.58e-3, -3.38e-3, 6.86e-3, -4.07e-3, 6.15e-3, -4.76e-3,
+    5.45e-3, -5.45e-3,
+];
+
+/// VLP-32C: distance from the rotation axis to the beams' focal point, metres (the vertical
+/// offsets follow as `f·tan(−elevation)`, as for the VLP-16).
+const VLP32C_BEAM_ORIGIN_M: f64 = 0.0424;
+
 const VLP32C_ELEVATIONS: [f64; 32] = [
     -25.0, -1.0, -1.667, -15.639, -11.31, 0.0, -0.667, -8.843, -7.254, 0.333, -0.333, -6.148,
     -5.333, 1.333, 0.667, -4.0, -4.667, 1.667, 1.0, -3.667, -3.333, 3.333, 2.333, -2.667, -3.0,
@@ -126,20 +139,25 @@ impl Calibration {
         }
     }
 
-    /// Built-in HDL-32E table (manual elevations, no offsets).
+    /// Built-in HDL-32E table: manual elevations, envelope-drawing beam heights on z.
     pub fn hdl32e() -> Self {
         Calibration {
             distance_lsb_m: 0.002,
             lasers: HDL32E_ELEVATIONS
                 .iter()
-                .map(|&e| LaserCalibration::elevation(e))
+                .zip(HDL32E_VERTICAL_OFFSETS_M)
+                .map(|(&e, v)| LaserCalibration {
+                    vertical_offset_m: v,
+                    ..LaserCalibration::elevation(e)
+                })
                 .collect(),
-            offset_model: OffsetModel::Full,
+            offset_model: OffsetModel::ZOnly,
             source: "built-in hdl32e".into(),
         }
     }
 
-    /// Built-in VLP-32C table (manual elevations and azimuth offsets, 4 mm distance LSB).
+    /// Built-in VLP-32C table: manual elevations and azimuth offsets, 4 mm distance LSB,
+    /// beam heights `42.4 mm·tan(−elevation)` on z.
     pub fn vlp32c() -> Self {
         Calibration {
             distance_lsb_m: 0.004,
@@ -148,10 +166,11 @@ impl Calibration {
                 .zip(VLP32C_AZIMUTH_OFFSETS)
                 .map(|(&e, a)| LaserCalibration {
                     azimuth_offset_deg: a,
+                    vertical_offset_m: VLP32C_BEAM_ORIGIN_M * (-e).to_radians().tan(),
                     ..LaserCalibration::elevation(e)
                 })
                 .collect(),
-            offset_model: OffsetModel::Full,
+            offset_model: OffsetModel::ZOnly,
             source: "built-in vlp32c".into(),
         }
     }
@@ -272,7 +291,10 @@ impl Calibration {
         }
         Ok(Calibration {
             distance_lsb_m: lsb,
-            lasers: out.into_iter().map(|l| l.expect("every id filled")).collect(),
+            lasers: out
+                .into_iter()
+                .map(|l| l.expect("every id filled"))
+                .collect(),
             offset_model: OffsetModel::Full,
             source: F.into(),
         })
@@ -315,8 +337,7 @@ impl Calibration {
                 .map(|c| c.text().map(str::trim) == Some("1"))
                 .collect()
         });
-        let points = child(db, "points_")
-            .ok_or_else(|| err("no <points_> list in <DB>".into()))?;
+        let points = child(db, "points_").ok_or_else(|| err("no <points_> list in <DB>".into()))?;
         let mut by_id: Vec<(usize, LaserCalibration)> = Vec::new();
         for px in points.descendants().filter(|n| n.has_tag_name("px")) {
             let get = |tag: &str| -> Result<f64> {
@@ -411,7 +432,11 @@ mod tests {
     #[test]
     fn ros_yaml_errors_name_the_field() {
         let e = Calibration::from_ros_yaml("lasers:\n  - {laser_id: 0}\n").unwrap_err();
-        assert!(e.to_string().contains("lasers[0].vert_correction is missing"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("lasers[0].vert_correction is missing"),
+            "{e}"
+        );
         let e = Calibration::from_ros_yaml("foo: 1").unwrap_err();
         assert!(e.to_string().contains("lasers"), "{e}");
         let e = Calibration::from_ros_yaml("lasers:\n  - {laser_id: 0, vert_correction: 0}\n  - {laser_id: 0, vert_correction: 0}\n").unwrap_err();

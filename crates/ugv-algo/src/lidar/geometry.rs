@@ -103,7 +103,8 @@ impl PointBuffer {
         self.time_ns.extend_from_slice(&other.time_ns[from..to]);
         self.azimuth.extend_from_slice(&other.azimuth[from..to]);
         self.range_m.extend_from_slice(&other.range_m[from..to]);
-        self.return_type.extend_from_slice(&other.return_type[from..to]);
+        self.return_type
+            .extend_from_slice(&other.return_type[from..to]);
     }
 
     /// Moves points `from..` into `dest` (appended) and drops them here.

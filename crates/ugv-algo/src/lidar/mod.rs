@@ -21,9 +21,14 @@ pub use calib::{Calibration, LaserCalibration, OffsetModel};
 pub use error::{LidarError, Result};
 pub use geometry::{PointBuffer, RangeFilter};
 pub use packet::{
-    detect_model, packets_from_raw_payloads, AzimuthInterpolation, Detection, Model,
-    PacketDecoder, PacketHeader, PacketInfo, ReturnMode, ReturnType,
+    detect_model, packets_from_raw_payloads, AzimuthInterpolation, DecoderOptions, Detection,
+    Model, PacketDecoder, PacketHeader, PacketInfo, ReturnMode, ReturnType,
 };
 pub use range_image::{CellRule, RangeImage, RangeImageConfig};
-pub use scan::{CutGranularity, Scan, ScanAssembler, ScanConfig, ScanMeta, StampAt, TimeBase};
-pub use time::{ClockResolver, ClockStats, ClockSummary, Gprmc, PositionPacket, PpsStatus};
+pub use scan::{
+    AssemblerStats, CutGranularity, Scan, ScanAssembler, ScanConfig, ScanMeta, StampAt, TimeBase,
+};
+pub use time::{
+    parse_position_packet, ClockResolver, ClockStats, ClockSummary, Gprmc, PositionPacket,
+    PpsStatus,
+};

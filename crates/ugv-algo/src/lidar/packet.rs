@@ -281,7 +281,8 @@ fn header(index: u64, packet: &[u8], strict_mode: bool) -> Result<PacketHeader> 
             expected: PACKET_LEN,
         });
     }
-    let device_time_us = u32::from_le_bytes([packet[1200], packet[1201], packet[1202], packet[1203]]);
+    let device_time_us =
+        u32::from_le_bytes([packet[1200], packet[1201], packet[1202], packet[1203]]);
     if device_time_us >= 3_600_000_000 {
         return Err(LidarError::DeviceTime {
             index,
@@ -355,7 +356,10 @@ impl PacketDecoder {
     /// A decoder for `model` with `calibration` (whose laser count must match).
     pub fn new(model: Model, calibration: Calibration, options: DecoderOptions) -> Result<Self> {
         calibration.check_model(model)?;
-        if !(options.range.min_m <= options.range.max_m) {
+        if options.range.min_m.is_nan()
+            || options.range.max_m.is_nan()
+            || options.range.min_m > options.range.max_m
+        {
             return Err(LidarError::Config {
                 key: "range",
                 value: format!("{}..{}", options.range.min_m, options.range.max_m),
@@ -386,8 +390,12 @@ impl PacketDecoder {
 
     /// A decoder with the model's built-in calibration and default options.
     pub fn builtin(model: Model) -> Self {
-        Self::new(model, Calibration::builtin(model), DecoderOptions::default())
-            .expect("built-in calibrations fit their model")
+        Self::new(
+            model,
+            Calibration::builtin(model),
+            DecoderOptions::default(),
+        )
+        .expect("built-in calibrations fit their model")
     }
 
     /// The model decoded.
@@ -690,9 +698,16 @@ pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<
             }
         }
         last_time = Some(h.device_time_us);
-        let step = if h.return_mode == ReturnMode::Dual { 2 } else { 1 };
+        let step = if h.return_mode == ReturnMode::Dual {
+            2
+        } else {
+            1
+        };
         for b in (step..BLOCKS).step_by(step) {
-            let (a0, a1) = (block_azimuth(p, b - step) % AZIMUTH_UNITS, block_azimuth(p, b) % AZIMUTH_UNITS);
+            let (a0, a1) = (
+                block_azimuth(p, b - step) % AZIMUTH_UNITS,
+                block_azimuth(p, b) % AZIMUTH_UNITS,
+            );
             if a0 < AZIMUTH_UNITS && a1 < AZIMUTH_UNITS {
                 steps.push(azimuth_step(a0, a1) as f64 / 100.0);
             }
@@ -814,7 +829,10 @@ pub(crate) mod tests {
         assert_eq!(info.points(), 384);
         assert_eq!(info.groups, 12);
         // Laser 15 of the second sequence of block 11: 11*110.592 + 55.296 + 15*2.304 µs.
-        assert_eq!(out.time_ns[383] - 1_000_000_000, 11 * 110_592 + 55_296 + 15 * 2_304);
+        assert_eq!(
+            out.time_ns[383] - 1_000_000_000,
+            11 * 110_592 + 55_296 + 15 * 2_304
+        );
         // Second sequence starts half a block later: +20 hundredths.
         assert_eq!(out.azimuth[16], 120);
         assert!(out.range_m.iter().all(|&r| (r - 10.0).abs() < 1e-5));
@@ -832,10 +850,16 @@ pub(crate) mod tests {
         assert_eq!(out.len(), 6 * 48);
         let counts = |t| out.return_type.iter().filter(|&&r| r == t).count();
         assert_eq!(counts(ReturnType::Identical), 6 * 16);
-        assert_eq!(counts(ReturnType::FirstStrongest) + counts(ReturnType::FirstWeak), 6 * 16);
-        assert_eq!(counts(ReturnType::LastStrongest) + counts(ReturnType::LastWeak), 6 * 16);
+        assert_eq!(
+            counts(ReturnType::FirstStrongest) + counts(ReturnType::FirstWeak),
+            6 * 16
+        );
+        assert_eq!(
+            counts(ReturnType::LastStrongest) + counts(ReturnType::LastWeak),
+            6 * 16
+        );
         // Pairs share the firing time.
-        assert_eq!(out.time_ns[32], 0 + 2_304); // strongest block, channel 1
+        assert_eq!(out.time_ns[32], 2_304); // strongest block, channel 1
     }
 
     #[test]
@@ -853,23 +877,38 @@ pub(crate) mod tests {
         let d = PacketDecoder::builtin(Model::Vlp16);
         let mut out = PointBuffer::default();
         let e = d.decode(7, &[0u8; 10], 0, &mut out).unwrap_err();
-        assert!(e.to_string().contains("packet 7: 10 bytes, expected 1206"), "{e}");
+        assert!(
+            e.to_string().contains("packet 7: 10 bytes, expected 1206"),
+            "{e}"
+        );
         let mut p = synth(0, 40, 5000, 0, 0x37);
         p[300] = 0;
         let e = d.decode(3, &p, 0, &mut out).unwrap_err();
         assert!(e.to_string().contains("block 3 at byte 300"), "{e}");
         let mut p = synth(0, 40, 5000, 0, 0x37);
         p[1204] = 0x40;
-        assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::ReturnMode { .. })));
+        assert!(matches!(
+            d.decode(0, &p, 0, &mut out),
+            Err(LidarError::ReturnMode { .. })
+        ));
         let mut p = synth(0, 40, 5000, 0, 0x37);
         p[1205] = 0xA1;
-        assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::ModelMismatch { .. })));
+        assert!(matches!(
+            d.decode(0, &p, 0, &mut out),
+            Err(LidarError::ModelMismatch { .. })
+        ));
         let mut p = synth(0, 40, 5000, 0, 0x39);
         p[102] ^= 1;
-        assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::DualPair { .. })));
+        assert!(matches!(
+            d.decode(0, &p, 0, &mut out),
+            Err(LidarError::DualPair { .. })
+        ));
         let mut p = synth(0, 40, 5000, 0, 0x37);
         p[2..4].copy_from_slice(&36001u16.to_le_bytes());
-        assert!(matches!(d.decode(0, &p, 0, &mut out), Err(LidarError::BlockAzimuth { .. })));
+        assert!(matches!(
+            d.decode(0, &p, 0, &mut out),
+            Err(LidarError::BlockAzimuth { .. })
+        ));
         assert!(out.is_empty());
     }
 
@@ -884,14 +923,23 @@ pub(crate) mod tests {
         a21[1205] = 0x21;
         b21[1205] = 0x21;
         b21[1200..1204].copy_from_slice(&1553u32.to_le_bytes());
-        assert_eq!(detect_model([&a21[..], &b21[..]]).unwrap().model, Model::Hdl32e);
+        assert_eq!(
+            detect_model([&a21[..], &b21[..]]).unwrap().model,
+            Model::Hdl32e
+        );
         b21[1200..1204].copy_from_slice(&2327u32.to_le_bytes());
-        assert_eq!(detect_model([&a21[..], &b21[..]]).unwrap().model, Model::Vlp16);
+        assert_eq!(
+            detect_model([&a21[..], &b21[..]]).unwrap().model,
+            Model::Vlp16
+        );
         // One packet: 0.4° per 110.592 µs is 10 Hz for a VLP-16, 24 Hz for an HDL-32E.
         assert_eq!(detect_model([&a21[..]]).unwrap().model, Model::Vlp16);
         let mut c = a.clone();
         c[1205] = 0xA1;
-        assert!(detect_model([&c[..]]).unwrap_err().to_string().contains("VLS-128"));
+        assert!(detect_model([&c[..]])
+            .unwrap_err()
+            .to_string()
+            .contains("VLS-128"));
     }
 
     #[test]
@@ -899,6 +947,9 @@ pub(crate) mod tests {
         let v = vec![0u8; PACKET_LEN * 3];
         assert_eq!(packets_from_raw_payloads(&v).unwrap().count(), 3);
         let e = packets_from_raw_payloads(&v[..PACKET_LEN * 2 + 5]).unwrap_err();
-        assert!(e.to_string().contains("5 trailing bytes at offset 2412"), "{e}");
+        assert!(
+            e.to_string().contains("5 trailing bytes at offset 2412"),
+            "{e}"
+        );
     }
 }

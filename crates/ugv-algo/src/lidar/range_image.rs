@@ -135,7 +135,10 @@ impl RangeImageConfig {
 
     /// Cell of a sensor-frame point of `ring`: (row, column), None outside the image.
     pub fn project(&self, x: f32, y: f32, ring: u16) -> Option<(usize, usize)> {
-        Some((self.row(ring)?, self.column(self.vehicle_azimuth_deg(x, y))?))
+        Some((
+            self.row(ring)?,
+            self.column(self.vehicle_azimuth_deg(x, y))?,
+        ))
     }
 
     /// Sensor-frame point at the centre of cell (row, col) at `range_m` (beam offsets ignored).
@@ -198,7 +201,7 @@ impl RangeImage {
         let mut n = 0;
         for i in 0..p.len() {
             let r = p.range_m[i];
-            if !(r > 0.0) {
+            if r.is_nan() || r <= 0.0 {
                 continue;
             }
             let Some((row, col)) = cfg.project(p.x[i], p.y[i], p.ring[i]) else {
@@ -235,7 +238,7 @@ impl RangeImage {
 
 /// `round(range_m / 0.004)`, 0 for no return (≤ 0 or NaN), saturating at 65535.
 pub fn encode_range_u16(range_m: f32) -> u16 {
-    if !(range_m > 0.0) {
+    if range_m.is_nan() || range_m <= 0.0 {
         return 0;
     }
     let v = (range_m / RANGE_U16_M).round();
@@ -293,7 +296,10 @@ mod tests {
         assert_eq!(img.intensity[row * 900 + col], 90.0);
         let mut c2 = c.clone();
         c2.rule = CellRule::Strongest;
-        assert_eq!(RangeImage::from_points(&p, &c2).unwrap().get(row, col), 20.0);
+        assert_eq!(
+            RangeImage::from_points(&p, &c2).unwrap().get(row, col),
+            20.0
+        );
     }
 
     #[test]

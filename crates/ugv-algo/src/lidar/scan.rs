@@ -270,7 +270,8 @@ impl ScanAssembler {
                 what: "a finite angle in degrees",
             });
         }
-        if !(cfg.gap_tolerance >= 1.0) || !(cfg.split_gap_ms > 0.0) {
+        let bad = |v: f64, min: f64| v.is_nan() || v < min;
+        if bad(cfg.gap_tolerance, 1.0) || bad(cfg.split_gap_ms, f64::MIN_POSITIVE) {
             return Err(LidarError::Config {
                 key: "gap_tolerance/split_gap_ms",
                 value: format!("{}/{}", cfg.gap_tolerance, cfg.split_gap_ms),
@@ -403,7 +404,12 @@ impl ScanAssembler {
             .or_else(|e| match e {
                 // HDL-32E firmware may leave the return-mode byte unset; the decoder copes.
                 LidarError::ReturnMode { .. } if self.decoder.model() == Model::Hdl32e => {
-                    Ok(u32::from_le_bytes([packet[1200], packet[1201], packet[1202], packet[1203]]))
+                    Ok(u32::from_le_bytes([
+                        packet[1200],
+                        packet[1201],
+                        packet[1202],
+                        packet[1203],
+                    ]))
                 }
                 e => Err(e),
             })?;
@@ -414,7 +420,9 @@ impl ScanAssembler {
             TimeBase::Host => host_ns.unwrap_or(dev),
         };
         self.scratch.clear();
-        let info = self.decoder.decode(index, packet, packet_time, &mut self.scratch)?;
+        let info = self
+            .decoder
+            .decode(index, packet, packet_time, &mut self.scratch)?;
         self.resolver = resolver;
         if let Some(h) = host_ns {
             self.clock.push(h, dev);
@@ -471,9 +479,8 @@ impl ScanAssembler {
                 let arc = azimuth_step(prev, info.group_azimuth[0]);
                 let to_cut = azimuth_step(prev, self.cut);
                 if arc > 0 {
-                    missing_before = ((missing as f64 * to_cut as f64 / arc as f64).round()
-                        as u32)
-                        .min(missing);
+                    missing_before =
+                        ((missing as f64 * to_cut as f64 / arc as f64).round() as u32).min(missing);
                 }
             }
         }
@@ -563,7 +570,11 @@ mod tests {
         assert!(scans[3].meta.partial_end);
         for s in &scans[1..3] {
             assert_eq!(s.meta.points, 900 * 32);
-            assert!((s.meta.coverage_deg - 360.0).abs() < 0.01, "{}", s.meta.coverage_deg);
+            assert!(
+                (s.meta.coverage_deg - 360.0).abs() < 0.01,
+                "{}",
+                s.meta.coverage_deg
+            );
             assert!((s.meta.start_azimuth_deg - 180.0).abs() < 0.4);
             assert!(s.meta.first_point_ns < s.meta.last_point_ns);
             assert_eq!(s.meta.stamp_ns, s.meta.last_point_ns);
@@ -586,7 +597,11 @@ mod tests {
         let s = &scans[1];
         assert_eq!(s.meta.missing_packets, 3);
         assert!(!s.meta.complete && !s.meta.partial_start && !s.meta.partial_end);
-        assert!((s.meta.coverage_deg - (360.0 - 3.0 * 4.8)).abs() < 0.5, "{}", s.meta.coverage_deg);
+        assert!(
+            (s.meta.coverage_deg - (360.0 - 3.0 * 4.8)).abs() < 0.5,
+            "{}",
+            s.meta.coverage_deg
+        );
         assert_eq!(s.meta.points % 384, 0);
         assert!(scans[2].meta.complete);
     }
@@ -613,8 +628,9 @@ mod tests {
         let a = run(ScanConfig::default(), &pk, &[]);
         let b = run(ScanConfig::default(), &pk, &[]);
         assert_eq!(a, b);
-        let mut asm = ScanAssembler::new(PacketDecoder::builtin(Model::Vlp16), ScanConfig::default())
-            .unwrap();
+        let mut asm =
+            ScanAssembler::new(PacketDecoder::builtin(Model::Vlp16), ScanConfig::default())
+                .unwrap();
         assert!(asm.push(&[1, 2, 3], Some(0)).is_err());
         asm.push(&pk[0].0, Some(pk[0].1)).unwrap();
         assert_eq!(asm.stats().bad_packets, 1);

@@ -254,8 +254,13 @@ pub fn parse_gprmc(sentence: &str) -> Result<Gprmc> {
     let s = sentence.trim_end();
     let (body, checksum_ok) = match s.rfind('*') {
         Some(star) => {
-            let want = u8::from_str_radix(s.get(star + 1..).unwrap_or("").trim(), 16)
-                .map_err(|_| err(format!("checksum {:?} is not two hex digits", &s[star + 1..])))?;
+            let want =
+                u8::from_str_radix(s.get(star + 1..).unwrap_or("").trim(), 16).map_err(|_| {
+                    err(format!(
+                        "checksum {:?} is not two hex digits",
+                        &s[star + 1..]
+                    ))
+                })?;
             let body = &s[1..star];
             let got = body.bytes().fold(0u8, |a, b| a ^ b);
             (body, got == want)
@@ -272,12 +277,14 @@ pub fn parse_gprmc(sentence: &str) -> Result<Gprmc> {
         if f[i].is_empty() {
             return Ok(None);
         }
-        f[i].parse::<f64>()
-            .map(Some)
-            .map_err(|_| err(format!("field {i} ({what}) is {:?}, expected a number", f[i])))
+        f[i].parse::<f64>().map(Some).map_err(|_| {
+            err(format!(
+                "field {i} ({what}) is {:?}, expected a number",
+                f[i]
+            ))
+        })
     };
-    let hms = num(1, "time hhmmss")?
-        .ok_or_else(|| err("field 1 (time) is empty".into()))?;
+    let hms = num(1, "time hhmmss")?.ok_or_else(|| err("field 1 (time) is empty".into()))?;
     let (hh, mm) = ((hms / 10000.0).floor(), ((hms / 100.0) % 100.0).floor());
     let ss = hms - hh * 10000.0 - mm * 100.0;
     if hh >= 24.0 || mm >= 60.0 || ss >= 61.0 {
@@ -310,13 +317,19 @@ pub fn parse_gprmc(sentence: &str) -> Result<Gprmc> {
         // Two-digit years: 80..99 → 19xx (GPS started in 1980), else 20xx.
         let y = if y >= 80 { 1900 + y } else { 2000 + y };
         if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
-            return Err(err(format!("field 9 (date ddmmyy) {:?} is not a date", f[9])));
+            return Err(err(format!(
+                "field 9 (date ddmmyy) {:?} is not a date",
+                f[9]
+            )));
         }
         Some((y, m, d))
     } else if f[9].is_empty() {
         None
     } else {
-        return Err(err(format!("field 9 (date ddmmyy) {:?} is not ddmmyy", f[9])));
+        return Err(err(format!(
+            "field 9 (date ddmmyy) {:?} is not ddmmyy",
+            f[9]
+        )));
     };
     let unix_ns = date.map(|(y, m, d)| {
         days_from_civil(y, m, d) * 86_400_000_000_000 + (utc_time_s * 1e9).round() as i64
@@ -341,7 +354,7 @@ mod tests {
     #[test]
     fn nearest_hour_and_rollover() {
         let h = 1_714_564_800_000_000_000i64; // 2024-05-01T12:00:00Z, a top of the hour
-        // Host just after the hour, device just before it (device 50 ms behind).
+                                              // Host just after the hour, device just before it (device 50 ms behind).
         let t = resolve_nearest_hour(3_599_990_000, h + 40_000_000);
         assert_eq!(t, h - 10_000_000);
         // Host just before, device just after (device ahead).
@@ -378,8 +391,9 @@ mod tests {
         assert_eq!(g.date, Some((2021, 5, 20)));
         // 2021-05-20T08:17:21Z
         assert_eq!(g.unix_ns, Some(1_621_498_641_000_000_000));
-        let g = parse_gprmc("$GPRMC,214616,A,3708.3443,N,12139.4299,W,009.7,040.6,111212,013.8,E,D*0E")
-            .unwrap();
+        let g =
+            parse_gprmc("$GPRMC,214616,A,3708.3443,N,12139.4299,W,009.7,040.6,111212,013.8,E,D*0E")
+                .unwrap();
         assert!(g.checksum_ok);
         assert!(g.longitude_deg.unwrap() < -121.0);
         assert!(parse_gprmc("$GPGGA,1,2").is_err());
@@ -391,7 +405,8 @@ mod tests {
         let mut p = vec![0u8; 512];
         p[198..202].copy_from_slice(&1_041_277_229u32.to_le_bytes());
         p[202] = 2;
-        let s = b"$GPRMC,081721.00,A,4950.1438294,N,02400.7076132,E,0.226,281.5,200521,0.0,E,A*3D\r\n";
+        let s =
+            b"$GPRMC,081721.00,A,4950.1438294,N,02400.7076132,E,0.226,281.5,200521,0.0,E,A*3D\r\n";
         p[206..206 + s.len()].copy_from_slice(s);
         let pp = parse_position_packet(&p).unwrap();
         assert_eq!(pp.pps, PpsStatus::Locked);

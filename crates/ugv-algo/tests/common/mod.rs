@@ -4,6 +4,7 @@
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
+use ugv_formats::msg::{decode_typed, Typed, TypedKind};
 use ugv_formats::pcap::{PcapFile, DATA_TOPIC, POSITION_TOPIC};
 use ugv_formats::{Filter, LogReader, ReadReport};
 
@@ -89,4 +90,33 @@ pub fn synth_packet(az0: u16, step: u16, raw: u16, time_us: u32, mode: u8) -> Ve
     p[1204] = mode;
     p[1205] = 0x22;
     p
+}
+
+/// Every VelodyneScan of a bag (any format `ugv_formats::open` reads) as lists of
+/// (packet stamp ns, packet bytes).
+pub fn read_velodyne_scans(path: &Path) -> Vec<Vec<(i64, Vec<u8>)>> {
+    let mut reader = ugv_formats::open(path).unwrap();
+    let conns = reader.connections().to_vec();
+    let mut scans = Vec::new();
+    reader
+        .read(&Filter::default(), &mut |m| {
+            let c = &conns[m.connection as usize];
+            if !c.msg_type.ends_with("VelodyneScan") {
+                return ControlFlow::Continue(());
+            }
+            let Typed::VelodyneScan(s) =
+                decode_typed(TypedKind::VelodyneScan, c.encoding, &m.data).unwrap()
+            else {
+                panic!("not a VelodyneScan");
+            };
+            scans.push(
+                s.packets
+                    .iter()
+                    .map(|p| (p.stamp_ns, p.data.to_vec()))
+                    .collect(),
+            );
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    scans
 }
