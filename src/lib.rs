@@ -5,6 +5,7 @@
 //! parsing and payload decoding live in the `ugv-formats` crate.
 
 pub mod config;
+pub mod fsutil;
 pub mod hash;
 pub mod stages;
 pub mod store;

@@ -23,6 +23,8 @@ pub enum Col {
     U32(Vec<u32>),
     /// 64-bit floats.
     F64(Vec<f64>),
+    /// 32-bit floats (point coordinates).
+    F32(Vec<f32>),
     /// UTF-8 strings.
     Str(Vec<String>),
     /// Lists of 64-bit floats (covariances, calibration matrices).
@@ -36,6 +38,7 @@ impl Col {
             Col::I64(v) => v.len(),
             Col::U32(v) => v.len(),
             Col::F64(v) => v.len(),
+            Col::F32(v) => v.len(),
             Col::Str(v) => v.len(),
             Col::ListF64(_, ends) => ends.len(),
         }
@@ -47,6 +50,7 @@ impl Col {
             Col::I64(v) => v.len() * 16,
             Col::U32(v) => v.len() * 4,
             Col::F64(v) => v.len() * 8,
+            Col::F32(v) => v.len() * 4,
             Col::Str(v) => v.len() * 32,
             Col::ListF64(vals, ends) => vals.len() * 8 + ends.len() * 8,
         }
@@ -58,6 +62,7 @@ impl Col {
             Col::I64(_) => DataType::Int64,
             Col::U32(_) => DataType::UInt32,
             Col::F64(_) => DataType::Float64,
+            Col::F32(_) => DataType::Float32,
             Col::Str(_) => DataType::String,
             Col::ListF64(..) => DataType::List(Box::new(DataType::Float64)),
         }
@@ -70,6 +75,7 @@ impl Col {
             Col::I64(v) => Column::new(name, std::mem::take(v)),
             Col::U32(v) => Column::new(name, std::mem::take(v)),
             Col::F64(v) => Column::new(name, std::mem::take(v)),
+            Col::F32(v) => Column::new(name, std::mem::take(v)),
             Col::Str(v) => Column::new(name, std::mem::take(v)),
             Col::ListF64(values, ends) => {
                 let mut b = ListPrimitiveChunkedBuilder::<Float64Type>::new(
@@ -187,6 +193,14 @@ impl Row<'_> {
     pub fn f64(&mut self, v: f64) -> &mut Self {
         match self.col() {
             Col::F64(c) => c.push(v),
+            _ => unreachable!("column kind mismatch"),
+        }
+        self
+    }
+    /// Next column is F32.
+    pub fn f32(&mut self, v: f32) -> &mut Self {
+        match self.col() {
+            Col::F32(c) => c.push(v),
             _ => unreachable!("column kind mismatch"),
         }
         self

@@ -3,6 +3,7 @@
 mod cli;
 mod info;
 mod ingest;
+mod lidar;
 mod peer_written;
 mod python_readers;
 mod schemas;

@@ -18,6 +18,7 @@ use ugv_formats::msg::{decode_typed, TypedKind};
 use ugv_formats::{Connection, Filter, Format, LogReader};
 
 use crate::config::{Clock, IngestConfig, Role};
+use crate::fsutil::{publish, temp_sibling};
 use crate::hash::{sha256_file, Sha256Hex};
 use crate::store::blob::{BlobError, BlobWriter};
 use crate::store::manifest::*;
@@ -160,7 +161,7 @@ pub fn ingest(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<IngestOutcom
     let result = ingest_into(req, &mut readers, &tmp, bar);
     match result {
         Ok(manifest) => {
-            publish(&tmp, req.out)?;
+            publish(&tmp, req.out).map_err(|(path, source)| IngestError::Io { path, source })?;
             Ok(IngestOutcome {
                 manifest,
                 dir: req.out.to_path_buf(),
@@ -566,34 +567,4 @@ fn source_files(r: &dyn LogReader) -> Vec<PathBuf> {
         }
     }
     files
-}
-
-/// `<parent>/.<name>.<tag>-<pid>`: a sibling, so the final rename stays on one file system.
-fn temp_sibling(out: &Path, tag: &str) -> PathBuf {
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "drive".into());
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    parent.join(format!(".{name}.{tag}-{}", std::process::id()))
-}
-
-/// Moves a finished temp directory into place, replacing an old one only after the new one
-/// is complete.
-fn publish(tmp: &Path, out: &Path) -> Result<(), IngestError> {
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(io_err(parent))?;
-    }
-    if out.exists() {
-        let old = temp_sibling(out, "old");
-        std::fs::rename(out, &old).map_err(io_err(out))?;
-        std::fs::rename(tmp, out).map_err(io_err(out))?;
-        std::fs::remove_dir_all(&old).map_err(io_err(&old))?;
-    } else {
-        std::fs::rename(tmp, out).map_err(io_err(out))?;
-    }
-    Ok(())
 }

@@ -44,20 +44,95 @@ impl ClockResolver {
     }
 }
 
-/// Streaming host − device offset statistics for one drive.
-#[derive(Debug, Clone, Default)]
+/// Initial width of the envelope's time bins, ns of device time (10 ms: several packets of
+/// any Velodyne per bin, and enough bins on a capture of a fraction of a second).
+pub const CLOCK_BIN_NS: i64 = 10_000_000;
+/// Most occupied bins kept; past it the bin width doubles and neighbours merge.
+pub const CLOCK_MAX_BINS: usize = 512;
+/// Samples kept (uniformly, reproducibly) for the jitter percentiles.
+pub const CLOCK_JITTER_SAMPLES: usize = 4096;
+
+/// The sample with the smallest offset in one time bin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Bin {
+    /// Bin index: `floor(t / width)`.
+    key: i64,
+    /// Device time of the minimum, ns since the first sample.
+    t: i64,
+    /// Its host − device offset, ns.
+    off: i64,
+}
+
+impl Bin {
+    fn take_min(&mut self, other: Bin) {
+        if other.off < self.off || (other.off == self.off && other.t < self.t) {
+            self.t = other.t;
+            self.off = other.off;
+        }
+    }
+}
+
+/// Streaming host − device clock statistics for one drive, with a robust drift estimate.
+///
+/// Network and capture latency only ever add delay, so the true offset between the clocks is
+/// the **lower envelope** of host − device over time; everything above it is latency. The
+/// envelope is estimated as follows:
+///
+/// 1. Samples whose host stamp repeats the previous sample's are left out of the envelope: a
+///    host clock that did not tick says those packets arrived *earlier* than they did (a
+///    coarse capture clock — VeloView's Windows sample ticks every 15.6 ms), the one case
+///    where the offset lies below the envelope. The first sample after each tick is at most
+///    one packet spacing stale.
+/// 2. Device time is cut into fixed bins (10 ms to start with); each bin keeps its sample of
+///    smallest offset (time and offset of that very sample, so wide bins are not biased).
+///    At most [`CLOCK_MAX_BINS`] bins are kept: past that the width doubles and neighbouring
+///    bins merge, which is exact for minima, so memory stays bounded on any drive length.
+/// 3. Drift is the Theil–Sen slope (median of all pairwise slopes) of the bin minima: a
+///    bin holding only delayed packets (a capture stall, a burst after a hole) is an outlier
+///    the median ignores up to ~29 % of bins. The offset is the median of the bin minima's
+///    intercepts on that slope.
+/// 4. Jitter is the distribution of every sample's residual above that line, from a
+///    reproducible uniform sample of at most [`CLOCK_JITTER_SAMPLES`] samples (exact below).
+#[derive(Debug, Clone)]
 pub struct ClockStats {
     n: u64,
     first: Option<(i64, i64)>,
     last: (i64, i64),
     min: i64,
     max: i64,
-    // Sums for the least-squares slope of offset over device time, centred on the first
-    // sample so f64 keeps its precision over long drives.
-    s_t: f64,
+    /// Sum of (offset − first offset), for the mean.
     s_o: f64,
-    s_tt: f64,
-    s_to: f64,
+    last_host: Option<i64>,
+    repeats: u64,
+    width: i64,
+    cur: Option<Bin>,
+    /// Closed bins, sorted by key; `cur` is not in here.
+    bins: Vec<Bin>,
+    /// Samples offered to the jitter reservoir.
+    kept: u64,
+    reservoir: Vec<(i64, i64)>,
+    rng: u64,
+}
+
+impl Default for ClockStats {
+    fn default() -> Self {
+        ClockStats {
+            n: 0,
+            first: None,
+            last: (0, 0),
+            min: 0,
+            max: 0,
+            s_o: 0.0,
+            last_host: None,
+            repeats: 0,
+            width: CLOCK_BIN_NS,
+            cur: None,
+            bins: Vec::new(),
+            kept: 0,
+            reservoir: Vec::new(),
+            rng: 0x5EED_C10C_D81F_7000,
+        }
+    }
 }
 
 /// What [`ClockStats`] found.
@@ -65,7 +140,7 @@ pub struct ClockStats {
 pub struct ClockSummary {
     /// Samples.
     pub samples: u64,
-    /// Mean host − device offset, ns.
+    /// Mean host − device offset, ns (latency included).
     pub mean_offset_ns: f64,
     /// Smallest offset, ns.
     pub min_offset_ns: i64,
@@ -75,9 +150,32 @@ pub struct ClockSummary {
     pub first_offset_ns: i64,
     /// Offset at the last sample, ns.
     pub last_offset_ns: i64,
-    /// Least-squares slope of the offset over device time: host clock rate minus device
-    /// clock rate, parts per million (0 with fewer than two samples).
+    /// Device time of the first sample, ns since epoch (where `offset_ns` applies).
+    pub first_device_ns: i64,
+    /// Lower envelope of host − device at `first_device_ns`, ns: the clock offset without
+    /// latency (plus the smallest latency the capture ever saw). With a coarse host clock
+    /// (`host_repeats` > 0) up to one packet spacing below the truth.
+    pub offset_ns: f64,
+    /// Slope of the lower envelope over device time: host clock rate minus device clock rate,
+    /// parts per million (Theil–Sen over the bin minima; 0 with fewer than two bins).
     pub drift_ppm: f64,
+    /// 95 % confidence interval of `drift_ppm` (Sen's distribution-free interval over the
+    /// pairwise slopes, treating bins as independent), ppm; `None` with too few bins (< 6).
+    /// Short captures cannot pin drift down: on 0.1 s, 20 µs of latency noise is 200 ppm.
+    pub drift_ci95_ppm: Option<(f64, f64)>,
+    /// Median residual of the samples above the envelope (typical latency), ns.
+    pub jitter_p50_ns: f64,
+    /// 90th percentile of the residuals, ns.
+    pub jitter_p90_ns: f64,
+    /// 99th percentile of the residuals, ns.
+    pub jitter_p99_ns: f64,
+    /// Bin minima the envelope was fitted through.
+    pub envelope_bins: usize,
+    /// Width of those bins, ms of device time.
+    pub bin_width_ms: f64,
+    /// Samples whose host stamp repeated the previous one (coarse host clock), left out of
+    /// the envelope and the jitter.
+    pub host_repeats: u64,
     /// Device time span covered, s.
     pub span_s: f64,
 }
@@ -100,12 +198,65 @@ impl ClockStats {
         self.last = (device_ns, off);
         self.min = self.min.min(off);
         self.max = self.max.max(off);
-        let t = (device_ns - t0) as f64 * 1e-9;
-        let o = (off - o0) as f64;
-        self.s_t += t;
-        self.s_o += o;
-        self.s_tt += t * t;
-        self.s_to += t * o;
+        self.s_o += (off - o0) as f64;
+        if self.last_host.replace(host_ns) == Some(host_ns) {
+            self.repeats += 1;
+            return;
+        }
+        let t = device_ns - t0;
+        let bin = Bin {
+            key: t.div_euclid(self.width),
+            t,
+            off,
+        };
+        match &mut self.cur {
+            Some(c) if c.key == bin.key => c.take_min(bin),
+            cur => {
+                if let Some(done) = cur.replace(bin) {
+                    self.close(done);
+                }
+            }
+        }
+        self.sample(t, off);
+    }
+
+    /// Files a finished bin, merging with one of the same key; coarsens past the cap.
+    fn close(&mut self, bin: Bin) {
+        match self.bins.last_mut() {
+            None => self.bins.push(bin),
+            Some(l) if l.key < bin.key => self.bins.push(bin),
+            Some(l) if l.key == bin.key => l.take_min(bin),
+            Some(_) => match self.bins.binary_search_by_key(&bin.key, |b| b.key) {
+                Ok(i) => self.bins[i].take_min(bin),
+                Err(i) => self.bins.insert(i, bin),
+            },
+        }
+        while self.bins.len() > CLOCK_MAX_BINS {
+            self.width *= 2;
+            coarsen(&mut self.bins);
+            if let Some(c) = &mut self.cur {
+                c.key = c.key.div_euclid(2);
+            }
+        }
+    }
+
+    /// Reservoir sampling (algorithm R) with a fixed-seed generator: reproducible.
+    fn sample(&mut self, t: i64, off: i64) {
+        self.kept += 1;
+        if self.reservoir.len() < CLOCK_JITTER_SAMPLES {
+            self.reservoir.push((t, off));
+            return;
+        }
+        // splitmix64
+        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        let j = ((z as u128 * self.kept as u128) >> 64) as usize;
+        if j < CLOCK_JITTER_SAMPLES {
+            self.reservoir[j] = (t, off);
+        }
     }
 
     /// Number of samples.
@@ -116,25 +267,116 @@ impl ClockStats {
     /// Summary, `None` before the first sample.
     pub fn summary(&self) -> Option<ClockSummary> {
         let (t0, o0) = self.first?;
-        let n = self.n as f64;
-        let denom = n * self.s_tt - self.s_t * self.s_t;
-        // ns of offset per s of device time = ppb; /1000 → ppm.
-        let slope = if self.n >= 2 && denom > 1e-12 {
-            (n * self.s_to - self.s_t * self.s_o) / denom / 1000.0
-        } else {
-            0.0
+        let mut bins = self.bins.clone();
+        if let Some(c) = self.cur {
+            match bins.binary_search_by_key(&c.key, |b| b.key) {
+                Ok(i) => bins[i].take_min(c),
+                Err(i) => bins.insert(i, c),
+            }
+        }
+        // Offsets relative to the first sample's: f64 keeps every ns.
+        let pts: Vec<(f64, f64)> = bins
+            .iter()
+            .map(|b| (b.t as f64, (b.off - o0) as f64))
+            .collect();
+        let (slope, ci) = match theil_sen(&pts) {
+            Some((m, ci)) => (m, ci),
+            None => (0.0, None),
         };
+        let mut icept: Vec<f64> = pts.iter().map(|&(t, o)| o - slope * t).collect();
+        let intercept = median(&mut icept).unwrap_or(0.0);
+        let mut res: Vec<f64> = self
+            .reservoir
+            .iter()
+            .map(|&(t, o)| (o - o0) as f64 - (intercept + slope * t as f64))
+            .collect();
+        res.sort_by(f64::total_cmp);
+        let q = |p: f64| quantile_sorted(&res, p).unwrap_or(0.0);
         Some(ClockSummary {
             samples: self.n,
-            mean_offset_ns: o0 as f64 + self.s_o / n,
+            mean_offset_ns: o0 as f64 + self.s_o / self.n as f64,
             min_offset_ns: self.min,
             max_offset_ns: self.max,
             first_offset_ns: o0,
             last_offset_ns: self.last.1,
-            drift_ppm: slope,
+            first_device_ns: t0,
+            offset_ns: o0 as f64 + intercept,
+            // ns of offset per ns of device time, ×1e6 → ppm.
+            drift_ppm: slope * 1e6,
+            drift_ci95_ppm: ci.map(|(lo, hi)| (lo * 1e6, hi * 1e6)),
+            jitter_p50_ns: q(0.50),
+            jitter_p90_ns: q(0.90),
+            jitter_p99_ns: q(0.99),
+            envelope_bins: bins.len(),
+            bin_width_ms: self.width as f64 * 1e-6,
+            host_repeats: self.repeats,
             span_s: (self.last.0 - t0) as f64 * 1e-9,
         })
     }
+}
+
+/// Halves the resolution of sorted bins: keys `k` → `floor(k / 2)`, equal keys merged.
+fn coarsen(bins: &mut Vec<Bin>) {
+    let mut w = 0usize;
+    for r in 0..bins.len() {
+        let mut b = bins[r];
+        b.key = b.key.div_euclid(2);
+        if w > 0 && bins[w - 1].key == b.key {
+            bins[w - 1].take_min(b);
+        } else {
+            bins[w] = b;
+            w += 1;
+        }
+    }
+    bins.truncate(w);
+}
+
+/// Median of `v` (the mean of the two middle values for even lengths), `None` when empty.
+/// Reorders `v`.
+fn median(v: &mut [f64]) -> Option<f64> {
+    let n = v.len();
+    if n == 0 {
+        return None;
+    }
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        return Some(hi);
+    }
+    let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    Some(0.5 * (lo + hi))
+}
+
+/// Linear-interpolated quantile `p` of sorted `v`.
+fn quantile_sorted(v: &[f64], p: f64) -> Option<f64> {
+    let last = v.len().checked_sub(1)?;
+    let x = p.clamp(0.0, 1.0) * last as f64;
+    let i = x.floor() as usize;
+    let j = (i + 1).min(last);
+    Some(v[i] + (v[j] - v[i]) * (x - i as f64))
+}
+
+/// Theil–Sen slope: the median of the slopes of all pairs with distinct x, and Sen's 95 %
+/// confidence interval (ranks `(N ∓ C)/2` of the N sorted slopes, C = 1.96·√(n(n−1)(2n+5)/18),
+/// ties ignored) when it exists. `None` with fewer than two distinct x.
+#[allow(clippy::type_complexity)]
+fn theil_sen(pts: &[(f64, f64)]) -> Option<(f64, Option<(f64, f64)>)> {
+    let mut slopes = Vec::with_capacity(pts.len() * pts.len().saturating_sub(1) / 2);
+    for (i, &(xi, yi)) in pts.iter().enumerate() {
+        for &(xj, yj) in &pts[i + 1..] {
+            if xj != xi {
+                slopes.push((yj - yi) / (xj - xi));
+            }
+        }
+    }
+    slopes.sort_unstable_by(f64::total_cmp);
+    let m = quantile_sorted(&slopes, 0.5)?;
+    let n = pts.len() as f64;
+    let big_n = slopes.len() as f64;
+    let c = 1.96 * (n * (n - 1.0) * (2.0 * n + 5.0) / 18.0).sqrt();
+    let lo = ((big_n - c) / 2.0).floor();
+    let hi = ((big_n + c) / 2.0).ceil();
+    let ci = (lo >= 1.0 && hi < big_n).then(|| (slopes[lo as usize - 1], slopes[hi as usize]));
+    Some((m, ci))
 }
 
 /// Size of a position (telemetry) packet.
@@ -375,8 +617,202 @@ mod tests {
         }
         let sum = s.summary().unwrap();
         assert!((sum.drift_ppm - 10.0).abs() < 1e-6, "{sum:?}");
+        assert!((sum.offset_ns - 5_000_000.0).abs() < 1e-3, "{sum:?}");
+        assert!(sum.jitter_p99_ns.abs() < 1e-3, "{sum:?}");
         assert_eq!(sum.first_offset_ns, 5_000_000);
         assert_eq!(sum.max_offset_ns, 5_099_000);
+        assert_eq!(sum.envelope_bins, 100);
+        assert_eq!(sum.host_repeats, 0);
+        let one = {
+            let mut s = ClockStats::new();
+            s.push(7, 3);
+            s.summary().unwrap()
+        };
+        assert_eq!(
+            (one.drift_ppm, one.offset_ns, one.envelope_bins),
+            (0.0, 4.0, 1)
+        );
+        assert!(ClockStats::new().summary().is_none());
+    }
+
+    /// Deterministic uniform (0, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        }
+        /// Exponential with mean `m`.
+        fn exp(&mut self, m: f64) -> f64 {
+            -m * self.next().ln()
+        }
+    }
+
+    const T0: i64 = 1_714_564_800_000_000_000;
+    const SPACING: i64 = 1_327_104;
+
+    /// A VLP-16 capture: (host, device) per packet in arrival order (as a pcap holds them)
+    /// over `seconds`, host clock `ppm` fast and `offset` ns ahead, 30 µs + Exp(150 µs)
+    /// latency, and every kind of outlier: 0.3 % of packets delayed 5–50 ms, ten
+    /// my.pcap-style holes (a packet 156 ms late, then 156 ms of device time missing), a 3 s
+    /// capture stall (packets held back, then delivered in a burst), 10 s of nothing. Host
+    /// stamps are floored to `tick` ns.
+    fn drive(seconds: i64, ppm: f64, offset: i64, tick: i64, seed: u64) -> Vec<(i64, i64)> {
+        let mut r = Rng(seed);
+        let n = seconds * 1_000_000_000 / SPACING;
+        let hole_every = n / 11;
+        let stall = (n / 3, n / 3 + 3_000_000_000 / SPACING);
+        let silence = (n / 2, n / 2 + 10_000_000_000 / SPACING);
+        let true_host = |dev: i64| dev + offset + ((dev - T0) as f64 * ppm * 1e-6).round() as i64;
+        let mut out = Vec::with_capacity(n as usize);
+        let mut skip_until = 0;
+        for i in 0..n {
+            if i < skip_until || (silence.0..silence.1).contains(&i) {
+                continue;
+            }
+            let dev = T0 + i * SPACING;
+            let mut lat = 30_000.0 + r.exp(150_000.0);
+            if r.next() < 0.003 {
+                lat += 5e6 + 45e6 * r.next();
+            }
+            if i > 0 && i % hole_every == 0 {
+                lat += 156e6;
+                skip_until = i + 1 + 156_000_000 / SPACING;
+            }
+            let mut host = true_host(dev) + lat as i64;
+            if (stall.0..stall.1).contains(&i) {
+                // Held until the stall ends, then released 2 µs apart.
+                host = host.max(true_host(T0 + stall.1 * SPACING) + (i - stall.0) * 2_000);
+            }
+            out.push((host, dev));
+        }
+        out.sort_by_key(|&(h, _)| h);
+        for (h, _) in &mut out {
+            *h = h.div_euclid(tick) * tick;
+        }
+        out
+    }
+
+    fn summarize(samples: &[(i64, i64)]) -> ClockSummary {
+        let mut s = ClockStats::new();
+        for &(h, d) in samples {
+            s.push(h, d);
+        }
+        s.summary().unwrap()
+    }
+
+    /// Plain least-squares slope, ppm, for comparison.
+    fn lsq_ppm(samples: &[(i64, i64)]) -> f64 {
+        let n = samples.len() as f64;
+        let (t0, o0) = (samples[0].1, samples[0].0 - samples[0].1);
+        let (mut st, mut so, mut stt, mut sto) = (0.0, 0.0, 0.0, 0.0);
+        for &(h, d) in samples {
+            let (t, o) = ((d - t0) as f64, (h - d - o0) as f64);
+            st += t;
+            so += o;
+            stt += t * t;
+            sto += t * o;
+        }
+        (n * sto - st * so) / (n * stt - st * st) * 1e6
+    }
+
+    #[test]
+    fn robust_drift_with_latency_and_outliers() {
+        // 20 minutes, host 37.5 ppm fast, 5 ms ahead.
+        let d = drive(1200, 37.5, 5_000_000, 1, 1);
+        let sum = summarize(&d);
+        eprintln!("{sum:?}; least squares {:.3} ppm", lsq_ppm(&d));
+        assert!((sum.drift_ppm - 37.5).abs() < 0.05, "{sum:?}");
+        // Envelope = offset + the 30 µs latency floor.
+        assert!((sum.offset_ns - 5_030_000.0).abs() < 2_000.0, "{sum:?}");
+        // Median latency above the floor: 150 µs · ln 2 = 104 µs.
+        assert!((sum.jitter_p50_ns - 103_972.0).abs() < 10_000.0, "{sum:?}");
+        assert!(sum.jitter_p90_ns > sum.jitter_p50_ns && sum.jitter_p99_ns > sum.jitter_p90_ns);
+        assert!(sum.envelope_bins <= CLOCK_MAX_BINS && sum.envelope_bins > CLOCK_MAX_BINS / 4);
+        assert_eq!(sum.host_repeats, 0);
+        // The outliers would have thrown a least-squares fit off.
+        assert!((lsq_ppm(&d) - 37.5).abs() > 1.0);
+
+        // Slow host, other seed, a short drive.
+        let d = drive(90, -80.0, -2_000_000_000, 1, 7);
+        let sum = summarize(&d);
+        assert!((sum.drift_ppm + 80.0).abs() < 0.5, "{sum:?}");
+        assert!((sum.offset_ns + 1_999_970_000.0).abs() < 3_000.0, "{sum:?}");
+    }
+
+    #[test]
+    fn coarse_host_clock() {
+        // Windows-style 15.625 ms capture clock and a 1 ms one: repeated stamps are dropped,
+        // the first packet after each tick is at most one spacing stale.
+        for tick in [15_625_000, 1_000_000] {
+            let d = drive(600, -12.0, 40_000_000, tick, 3);
+            let sum = summarize(&d);
+            eprintln!("tick {tick}: {sum:?}");
+            assert!((sum.drift_ppm + 12.0).abs() < 0.2, "tick {tick}: {sum:?}");
+            assert!(sum.host_repeats > 0);
+            // Somewhere between offset + floor − one tick and offset + floor.
+            assert!(
+                sum.offset_ns > 40_030_000.0 - tick as f64 - 2_000.0
+                    && sum.offset_ns < 40_032_000.0,
+                "tick {tick}: {sum:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn out_of_order_and_bounded() {
+        // Samples arriving out of device-time order (several interfaces, reordering) land in
+        // their bins all the same.
+        let mut d = drive(300, 5.0, 0, 1, 11);
+        let mut r = Rng(5);
+        for w in d.chunks_mut(997) {
+            for i in (1..w.len()).rev() {
+                w.swap(i, (r.next() * (i + 1) as f64) as usize);
+            }
+        }
+        let sum = summarize(&d);
+        assert!((sum.drift_ppm - 5.0).abs() < 0.1, "{sum:?}");
+        assert!(sum.envelope_bins <= CLOCK_MAX_BINS);
+        // One wild device time (a bad hour resolution) adds a bin, not a bias.
+        d.insert(
+            1000,
+            (d[1000].0 + 3_600_000_000_000, d[1000].1 - 3_600_000_000_000),
+        );
+        let wild = summarize(&d);
+        assert!((wild.drift_ppm - 5.0).abs() < 0.1, "{wild:?}");
+    }
+
+    #[test]
+    fn coarsen_merges_minima() {
+        let b = |key, t, off| Bin { key, t, off };
+        let mut v = vec![
+            b(-3, -25, 9),
+            b(-2, -15, 4),
+            b(2, 21, 7),
+            b(3, 31, 5),
+            b(8, 80, 1),
+        ];
+        coarsen(&mut v);
+        assert_eq!(
+            v,
+            vec![b(-2, -25, 9), b(-1, -15, 4), b(1, 31, 5), b(4, 80, 1)]
+        );
+        assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), Some(2.5));
+        assert_eq!(quantile_sorted(&[0.0, 10.0], 0.25), Some(2.5));
+        let line = [(0.0, 0.0), (1.0, 2.0), (2.0, 4.0), (3.0, 6.0), (4.0, 100.0)];
+        assert_eq!(theil_sen(&line), Some((2.0, None)));
+        assert_eq!(theil_sen(&[(1.0, 0.0), (1.0, 5.0)]), None);
+        let (m, ci) = theil_sen(
+            &(0..20)
+                .map(|i| (i as f64, 3.0 * i as f64))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+        assert_eq!((m, ci), (3.0, Some((3.0, 3.0))));
     }
 
     #[test]

@@ -1,0 +1,221 @@
+//! `ugvdata lidar`: scans, points and range images from real captures.
+
+use ugvdata::store::table::read_table;
+
+use crate::util::*;
+
+fn npy_shape(path: &std::path::Path) -> Vec<usize> {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..6], b"\x93NUMPY");
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let header = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
+    assert!(header.contains("'descr': '<f4'"), "{header}");
+    let shape = header
+        .split("'shape': (")
+        .nth(1)
+        .unwrap()
+        .split(')')
+        .next()
+        .unwrap();
+    let dims: Vec<usize> = shape
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse().unwrap())
+        .collect();
+    assert_eq!(
+        b.len(),
+        10 + hlen + dims.iter().product::<usize>() * 4,
+        "data size matches the header"
+    );
+    dims
+}
+
+#[test]
+fn pcap_to_parquet_points_and_range_images() {
+    let d = tempdir();
+    let out = d.path().join("scans");
+    let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
+    let (code, v) = run_json(&[
+        "lidar",
+        pcap.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["model"], "VLP-16");
+    assert_eq!(v["packets"], 84);
+    let scans = v["scans"].as_array().unwrap();
+    assert!(!scans.is_empty());
+    for s in scans {
+        for k in ["index", "stamp_ns", "packets", "points", "complete"] {
+            assert!(!s[k].is_null(), "{k} in {s}");
+        }
+    }
+    let total_packets: u64 = scans.iter().map(|s| s["packets"].as_u64().unwrap()).sum();
+    // a packet whose blocks straddle the cut counts in both scans
+    assert!(
+        (84..84 + scans.len() as u64).contains(&total_packets),
+        "every packet lands in a scan: {total_packets}"
+    );
+    let pts = read_table(&out.join("points.parquet")).unwrap();
+    let total_points: u64 = scans.iter().map(|s| s["points"].as_u64().unwrap()).sum();
+    assert_eq!(pts.height() as u64, total_points);
+    assert_eq!(
+        npy_shape(&out.join("range_images.npy")),
+        vec![scans.len(), 2, 16, 900]
+    );
+    // every range in the table is within the configured limits
+    let r = pts.column("range_m").unwrap().f32().unwrap();
+    assert!(r.into_no_null_iter().all(|x| (0.3..=300.0).contains(&x)));
+    // scans.json on disk equals the --json summary
+    let on_disk: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("scans.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, v);
+}
+
+#[test]
+fn export_is_deterministic_and_pcd_headers_match() {
+    let d = tempdir();
+    let bag = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
+    let a = d.path().join("a");
+    let b = d.path().join("b");
+    for out in [&a, &b] {
+        let (code, _, err) = run_text(&[
+            "lidar",
+            bag.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--format",
+            "pcd",
+            "--cut-angle",
+            "0",
+        ]);
+        assert_eq!(code, 0, "{err}");
+    }
+    assert_eq!(tree(&a), tree(&b));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("scans.json")).unwrap()).unwrap();
+    assert_eq!(summary["return_mode"], "dual");
+    assert_eq!(
+        summary["packets"], 603,
+        "4 VelodyneScans of 150-151 packets"
+    );
+    for s in summary["scans"].as_array().unwrap() {
+        let name = format!("scan-{:06}.pcd", s["index"].as_u64().unwrap());
+        let pcd = std::fs::read(a.join(&name)).unwrap();
+        let text = String::from_utf8_lossy(&pcd[..200]);
+        let n = s["points"].as_u64().unwrap();
+        assert!(text.contains(&format!("POINTS {n}\n")), "{name}: {text}");
+        let header_len = pcd.windows(12).position(|w| w == b"DATA binary\n").unwrap() + 12;
+        assert_eq!(pcd.len() - header_len, n as usize * 22, "{name}");
+    }
+}
+
+#[test]
+fn png_export_writes_16_bit_range_images() {
+    let d = tempdir();
+    let out = d.path().join("png");
+    let pcap = fixtures().join("pcap/velodyne_example.pcap");
+    let (code, _, err) = run_text(&[
+        "lidar",
+        pcap.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--format",
+        "png",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let img = image::open(out.join("range-000000.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (900, 16));
+    assert!(matches!(img, image::DynamicImage::ImageLuma16(_)));
+    let max = img.to_luma16().pixels().map(|p| p.0[0]).max().unwrap();
+    assert!(max > 0, "some returns");
+}
+
+#[test]
+fn damaged_capture_exits_3_and_unknown_topic_is_named() {
+    let d = tempdir();
+    let pcap = fixtures().join("pcap/my.pcap");
+    let out = d.path().join("x");
+    let (code, v) = run_json(&[
+        "lidar",
+        pcap.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 3);
+    assert_eq!(v["lossy"], true);
+    assert!(
+        v["scans"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["complete"] == false),
+        "dropped packets leave no complete scan"
+    );
+    let bag = fixtures().join("ros1/test1.bag");
+    let (code, _, err) = run_text(&[
+        "lidar",
+        bag.to_str().unwrap(),
+        "--out",
+        d.path().join("y").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("no Velodyne packets") && err.contains("--topic"),
+        "{err}"
+    );
+}
+
+#[test]
+fn veloview_frames_and_raw_payloads_from_shared() {
+    let Some(shared) = shared() else { return };
+    let d = tempdir();
+    let pcap = shared.join("velodyne-pcap/veloview/vlp-16-test-90deg-1-50-frames.pcap");
+    let out = d.path().join("vv");
+    let (code, v) = run_json(&[
+        "lidar",
+        pcap.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--cut-angle",
+        "0",
+        "--min-range",
+        "0",
+        "--json",
+        "--calibration",
+        shared
+            .join("velodyne-pcap/veloview/VLP-16.xml")
+            .to_str()
+            .unwrap(),
+    ]);
+    assert_eq!(code, 0, "{v}");
+    // VeloView's own expectations (Testing/vlp-16.test): 52 frames, these point counts
+    let scans = v["scans"].as_array().unwrap();
+    assert_eq!(scans.len(), 52);
+    for (i, n) in [(0, 5736), (2, 13898), (16, 13860), (51, 274)] {
+        assert_eq!(scans[i]["points"], n, "frame {i}");
+    }
+    let raw = shared.join("velodyne-pcap/einride-vlp16-go/recording.bin");
+    let (code, v) = run_json(&[
+        "lidar",
+        raw.to_str().unwrap(),
+        "--raw-payloads",
+        "--out",
+        d.path().join("raw").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["packets"], 1000);
+    assert!(
+        v["scans"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["complete"] == true)
+            .count()
+            >= 12
+    );
+}
