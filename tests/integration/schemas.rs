@@ -96,6 +96,30 @@ fn ingest_json_and_drive_info_validate() {
 }
 
 #[test]
+fn lidar_summary_validates() {
+    let v = validator("lidar-scans.schema.json");
+    let d = tempdir();
+    for (i, f) in [
+        "pcap/velodyne_vlp16.pcap",
+        "pcap/my.pcap",
+        "rosbag2/nebula_velodyne/vlp16/1673400471837873222",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let out = d.path().join(format!("l{i}"));
+        let (_, doc) = run_json(&[
+            "lidar",
+            fixtures().join(f).to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_valid(&v, &doc, f);
+    }
+}
+
+#[test]
 fn a_wrong_manifest_is_rejected() {
     // the schema is strict enough to catch a renamed or mistyped field
     let v = validator("drive-manifest.schema.json");
