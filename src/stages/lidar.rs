@@ -117,10 +117,55 @@ pub struct LidarOutcome {
     pub files: Vec<String>,
     /// Every scan.
     pub scans: Vec<ScanEntry>,
+    /// Position (GPS/PPS) packets of a pcap input.
+    pub position: Option<PositionInfo>,
     /// Damage in the input (everything intact was used).
     pub damage: Vec<String>,
     /// True when damage lost data.
     pub lossy: bool,
+}
+
+/// What the position packets said.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PositionInfo {
+    /// Position packets read.
+    pub packets: u64,
+    /// Packets that did not parse.
+    pub bad_packets: u64,
+    /// PPS status counts (`absent`, `synchronizing`, `locked`, `error`, `unknown`).
+    pub pps: std::collections::BTreeMap<String, u64>,
+    /// Packets with a valid (status A, checksum ok) GPRMC fix.
+    pub valid_fixes: u64,
+    /// The first and last position packet as decoded.
+    pub first: Option<ugv_algo::lidar::PositionPacket>,
+    /// The last one.
+    pub last: Option<ugv_algo::lidar::PositionPacket>,
+}
+
+impl PositionInfo {
+    fn push(&mut self, bytes: &[u8]) {
+        self.packets += 1;
+        match ugv_algo::lidar::time::parse_position_packet(bytes) {
+            Ok(p) => {
+                let key = match p.pps {
+                    ugv_algo::lidar::PpsStatus::Absent => "absent",
+                    ugv_algo::lidar::PpsStatus::Synchronizing => "synchronizing",
+                    ugv_algo::lidar::PpsStatus::Locked => "locked",
+                    ugv_algo::lidar::PpsStatus::Error => "error",
+                    ugv_algo::lidar::PpsStatus::Unknown(_) => "unknown",
+                };
+                *self.pps.entry(key.into()).or_default() += 1;
+                if p.gprmc.as_ref().is_some_and(|g| g.valid && g.checksum_ok) {
+                    self.valid_fixes += 1;
+                }
+                if self.first.is_none() {
+                    self.first = Some(p.clone());
+                }
+                self.last = Some(p);
+            }
+            Err(_) => self.bad_packets += 1,
+        }
+    }
 }
 
 /// Range image geometry.
@@ -568,6 +613,7 @@ fn export_into(
         done: false,
     };
     let mut damage = Vec::new();
+    let mut position: Option<PositionInfo> = None;
     if req.raw_payloads {
         let bytes = std::fs::read(&req.input).map_err(io_err(&req.input))?;
         let packets =
@@ -612,12 +658,24 @@ fn export_into(
             }
         };
         let kind = if is_pcap { None } else { TypedKind::of(&conn) };
+        let mut topics = vec![conn.topic.clone()];
+        let position_conn = if is_pcap {
+            topics.push(ugv_formats::pcap::POSITION_TOPIC.into());
+            Some(ugv_formats::pcap::POSITION_CONNECTION)
+        } else {
+            None
+        };
         let filter = Filter {
-            topics: Some(vec![conn.topic.clone()]),
+            topics: Some(topics),
             ..Filter::default()
         };
         let mut decode_errors = 0u64;
+        let pos = position.get_or_insert_with(PositionInfo::default);
         let report = reader.read(&filter, &mut |m| match kind {
+            None if Some(m.connection) == position_conn => {
+                pos.push(&m.data);
+                ControlFlow::Continue(())
+            }
             None => run.push(&m.data, Some(m.log_time_ns as i64)),
             Some(k) => match decode_typed(k, conn.encoding, &m.data) {
                 Ok(Typed::VelodyneScan(scan)) => {
@@ -702,6 +760,7 @@ fn export_into(
         },
         files,
         scans: ex.scans,
+        position: position.filter(|p| p.packets > 0),
         lossy: !damage.is_empty(),
         damage,
     };
