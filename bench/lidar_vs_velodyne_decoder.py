@@ -27,8 +27,11 @@ the same scans; the script checks the totals against each other and against the 
 non-zero returns in the payloads, and exits non-zero when they disagree.
 
 Printed: median wall time per mode, packets/s, points/s, scans and range images/s, the
-throughput ratio ours/peer, allocations per packet on our side (counting global allocator,
-timed runs only), and what else was running (`top -bn1`; the machine has 2 cores).
+throughput ratio ours/peer, allocations per packet and per scan on our side (counting global
+allocator, timed runs only: `decode` allocates nothing per packet; the scan modes allocate
+each scan's ten point columns, ~10 per scan, never per point), and what else was running
+(`top -bn1`; the machine has 2 cores). Single-return captures (the non-zero-returns check
+counts every slot).
 
 Usage: bench/lidar_vs_velodyne_decoder.py [--pcap PCAP] [--rounds 5] [--threads 2]
        [--bin target/release/deps/decode-HASH] [--json OUT]
@@ -37,6 +40,7 @@ Python: /work/venv-peers (velodyne-decoder 3.1.0, numpy, dpkt).
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import os
 import platform
@@ -49,6 +53,7 @@ from pathlib import Path
 import numpy as np
 import velodyne_decoder as vd
 
+VD_VERSION = importlib.metadata.version("velodyne-decoder")
 REPO = Path(__file__).resolve().parent.parent
 PEERS = REPO.parent / "shared" / "peers"
 DEFAULT_DIR = REPO.parent / "bench" / "lidar150"
@@ -203,7 +208,8 @@ def main(argv=None) -> int:
     head0, busy0 = machine_load()
     print(f"pcap: {pcap} ({pcap.stat().st_size / 1e6:.1f} MB)\nours: {exe}")
     print(f"machine: {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}, "
-          f"Python {platform.python_version()}, velodyne_decoder {vd.__version__}, numpy {np.__version__}")
+          f"Python {platform.python_version()}, velodyne-decoder {VD_VERSION} (pylib {vd.__version__}), "
+          f"numpy {np.__version__}")
     print(head0)
 
     peer = Peer(pcap)
@@ -260,6 +266,8 @@ def main(argv=None) -> int:
         if "allocs" in r0:
             d["allocs_per_packet"] = statistics.median(x["allocs"] for x in sel) / r0["packets"]
             d["alloc_bytes_per_packet"] = statistics.median(x["alloc_bytes"] for x in sel) / r0["packets"]
+            if r0["scans"]:
+                d["allocs_per_scan"] = statistics.median(x["allocs"] for x in sel) / r0["scans"]
         return d
 
     rows = [row("ugv-algo", m, runs["ours"], 1) for m in OUR_MODES]
@@ -270,13 +278,14 @@ def main(argv=None) -> int:
 
     print(f"\nmedian of {a.rounds} alternating rounds ({len(peer.payloads):,} packets, "
           f"{o['scans']['points']:,} points, {o['scans']['scans']} scans):\n")
-    print("| side | mode | threads | median s | packets/s | M points/s | range images/s | allocs/packet | runs s |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    print("| side | mode | threads | median s | packets/s | M points/s | range images/s | allocs/packet | allocs/scan | runs s |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for r in rows:
         ri = f"{r['range_images_per_s']:.0f}" if r["range_images_per_s"] else "—"
         al = f"{r['allocs_per_packet']:.4f}" if "allocs_per_packet" in r else "n/a"
+        asc = f"{r['allocs_per_scan']:.1f}" if "allocs_per_scan" in r else ("—" if "allocs_per_packet" in r else "n/a")
         print(f"| {r['side']} | {r['mode']} | {r['threads']} | {r['median_s']:.3f} | {r['packets_per_s']:,.0f} | "
-              f"{r['points_per_s'] / 1e6:.2f} | {ri} | {al} | {', '.join(map(str, r['runs_s']))} |")
+              f"{r['points_per_s'] / 1e6:.2f} | {ri} | {al} | {asc} | {', '.join(map(str, r['runs_s']))} |")
     print("\nratios ours/peer (throughput = peer median time / our median time):")
     ratios = {}
     for om, pm, what in PAIRS:
@@ -301,7 +310,7 @@ def main(argv=None) -> int:
     out.write_text(json.dumps({
         "pcap": str(pcap), "packets": len(peer.payloads), "nonzero_returns": nonzero,
         "rounds": a.rounds, "threads": a.threads, "bench_binary": str(exe),
-        "velodyne_decoder": vd.__version__, "python": platform.python_version(),
+        "velodyne_decoder": VD_VERSION, "velodyne_decoder_pylib": vd.__version__, "python": platform.python_version(),
         "checks": {k: list(v) for k, v in checks.items()}, "same_work": ok,
         "rows": rows, "ratios": ratios, "top_before": head0, "top_after": head1, "other_load": busy,
     }, indent=1))

@@ -320,6 +320,10 @@ for i, text in enumerate([
     "uint32 seq\ntime stamp\nstring frame_id\n",
 ]):
     put("msg_definition", f"hand{i}", text)
+# Each level holds the next twice: the shape that made TypedKind::of's layout exponential.
+put("msg_definition", "doubling", "sensor_msgs/Imu\np/T0 a\n" + "".join(
+    f"{'=' * 80}\nMSG: p/T{i}\np/T{i + 1} x\np/T{i + 1} y\n" for i in range(40))
+    + f"{'=' * 80}\nMSG: p/T40\nuint8 z\n")
 
 # ---------------------------------------------------------------- pcap
 

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! decode [--pcap PATH | --raw PATH] [--mode MODE[,MODE..]] [--threads N] [--warmup W]
-//!        [--repeat R] [--config vd|default] [--min-packets N] [--json]
+//!        [--repeat R] [--config vd|default] [--min-packets N] [--json] [--digest]
 //! ```
 //!
 //! Input: a pcap (data packets on UDP 2368, with capture times) or raw concatenated 1206-byte
@@ -32,6 +32,8 @@
 //!
 //! A counting global allocator reports allocations (and bytes) during the timed runs, after
 //! `--warmup` untimed runs. Output: one line per timed run (`--json`: one JSON object).
+//! `--digest` also prints a hash of every decoded point's columns (`decode` output), to
+//! check that a change to the decoder keeps its output bit for bit.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -107,7 +109,7 @@ impl Mode {
             Mode::E2eRange => "e2e-range",
         }
     }
-    fn from_file(self) -> bool {
+    fn reads_file(self) -> bool {
         matches!(self, Mode::E2e | Mode::E2eRange)
     }
     fn images(self) -> bool {
@@ -118,7 +120,7 @@ impl Mode {
 fn usage(why: &str) -> ! {
     eprintln!(
         "decode bench: {why}\nusage: decode [--pcap PATH | --raw PATH] [--mode decode,scans,range,e2e,e2e-range] \
-         [--threads N] [--warmup W] [--repeat R] [--config vd|default] [--min-packets N] [--json]"
+         [--threads N] [--warmup W] [--repeat R] [--config vd|default] [--min-packets N] [--json] [--digest]"
     );
     std::process::exit(2)
 }
@@ -133,6 +135,7 @@ struct Args {
     vd_config: bool,
     min_packets: usize,
     json: bool,
+    digest: bool,
 }
 
 fn args() -> Args {
@@ -146,6 +149,7 @@ fn args() -> Args {
         vd_config: true,
         min_packets: 100_000,
         json: false,
+        digest: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
@@ -175,6 +179,7 @@ fn args() -> Args {
                 }
             }
             "--json" => a.json = true,
+            "--digest" => a.digest = true,
             "-h" | "--help" => usage("help"),
             s if !s.starts_with('-') && a.raw.is_none() && a.pcap.is_none() => {
                 a.raw = Some(s.into())
@@ -358,7 +363,7 @@ fn run(
     host: &[Option<i64>],
     pcap: Option<&Path>,
 ) -> Counts {
-    if mode.from_file() {
+    if mode.reads_file() {
         return run_e2e(s, pcap.expect("e2e modes need --pcap"), mode.images());
     }
     let one = |from: usize, to: usize| match mode {
@@ -385,6 +390,39 @@ fn run(
         }
     });
     total
+}
+
+/// FNV-1a over every column of every decoded point: a fingerprint of the decoder's output,
+/// to check that a faster decoder gives the same bits.
+fn digest(s: &Setup, packets: &[Vec<u8>]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    let mut out = PointBuffer::with_capacity(384);
+    for (i, p) in packets.iter().enumerate() {
+        out.clear();
+        if s.decoder
+            .decode(i as u64, p, device_ns(p), &mut out)
+            .is_err()
+        {
+            eat(b"bad");
+            continue;
+        }
+        for k in 0..out.len() {
+            eat(&out.x[k].to_bits().to_le_bytes());
+            eat(&out.y[k].to_bits().to_le_bytes());
+            eat(&out.z[k].to_bits().to_le_bytes());
+            eat(&[out.intensity[k], out.laser[k], out.return_type[k] as u8]);
+            eat(&out.ring[k].to_le_bytes());
+            eat(&out.time_ns[k].to_le_bytes());
+            eat(&out.azimuth[k].to_le_bytes());
+            eat(&out.range_m[k].to_bits().to_le_bytes());
+        }
+    }
+    h
 }
 
 /// Points after the zero-range drop alone (no range filter): non-zero distance counts.
@@ -435,7 +473,7 @@ fn main() {
         }
         m
     });
-    if modes.iter().any(|m| m.from_file()) && pcap.is_none() {
+    if modes.iter().any(|m| m.reads_file()) && pcap.is_none() {
         usage("e2e modes need --pcap");
     }
     let s = setup(a.vd_config);
@@ -444,9 +482,14 @@ fn main() {
         .or(a.raw.as_ref())
         .map(|p| p.display().to_string());
     let nonzero = nonzero_returns(&packets);
+    let fingerprint = if a.digest {
+        format!("{:016x}", digest(&s, &packets))
+    } else {
+        String::new()
+    };
     if a.json {
         println!(
-            "{{\"kind\":\"input\",\"path\":{:?},\"packets\":{},\"nonzero_returns\":{},\"config\":\"{}\"}}",
+            "{{\"kind\":\"input\",\"path\":{:?},\"packets\":{},\"nonzero_returns\":{},\"config\":\"{}\",\"digest\":\"{fingerprint}\"}}",
             input.unwrap_or_default(),
             packets.len(),
             nonzero,
@@ -454,13 +497,18 @@ fn main() {
         );
     } else {
         println!(
-            "input: {} packets, {nonzero} non-zero returns, config {}",
+            "input: {} packets, {nonzero} non-zero returns, config {}{}",
             packets.len(),
-            if a.vd_config { "vd" } else { "default" }
+            if a.vd_config { "vd" } else { "default" },
+            if a.digest {
+                format!(", decode digest {fingerprint}")
+            } else {
+                String::new()
+            }
         );
     }
     for &mode in &modes {
-        let threads = if mode.from_file() { 1 } else { a.threads };
+        let threads = if mode.reads_file() { 1 } else { a.threads };
         for _ in 0..a.warmup {
             black_box(run(mode, &s, threads, &packets, &host, pcap.as_deref()));
         }

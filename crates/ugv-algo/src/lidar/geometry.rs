@@ -113,8 +113,9 @@ impl PointBuffer {
         self.truncate(from);
     }
 
+    /// One point at a time: tests only, the decoder appends a block at once.
+    #[cfg(test)]
     #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
     pub(crate) fn push(
         &mut self,
         x: f32,

@@ -317,6 +317,17 @@ fn block_azimuth(packet: &[u8], b: usize) -> u16 {
     u16::from_le_bytes([packet[b * BLOCK_LEN + 2], packet[b * BLOCK_LEN + 3]])
 }
 
+/// `v.round() as i64` (half away from zero) without the libm call: the baseline x86-64
+/// target has no `roundss`, and a call in the per-point loop spills every live register.
+/// Exact for every f32: below 2^23 the fraction `v - trunc(v)` is exact, above it `v` is an
+/// integer; NaN gives 0 and out-of-range values saturate, as the cast does.
+#[inline(always)]
+fn round_f32(v: f32) -> i64 {
+    let t = v as i64;
+    let f = v - t as f32;
+    t.saturating_add((f >= 0.5) as i64 - (f <= -0.5) as i64)
+}
+
 /// What one decoded packet held, for scan assembly.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PacketInfo {
@@ -540,6 +551,24 @@ impl PacketDecoder {
         let geo = &self.geometry;
         let range = self.options.range;
         let mode = header.return_mode;
+        let single_type = if mode == ReturnMode::Last {
+            ReturnType::Last
+        } else {
+            ReturnType::Strongest
+        };
+        let period = (self.model.group_period_ns() as f32) / 1000.0;
+        // One block's points, column by column, appended to `out` with one copy per column:
+        // ten `Vec::push` per point cost more than the rest of the loop.
+        let mut col_x = [0f32; 32];
+        let mut col_y = [0f32; 32];
+        let mut col_z = [0f32; 32];
+        let mut col_int = [0u8; 32];
+        let mut col_ring = [0u16; 32];
+        let mut col_laser = [0u8; 32];
+        let mut col_time = [0i64; 32];
+        let mut col_az = [0u16; 32];
+        let mut col_range = [0f32; 32];
+        let mut col_type = [single_type; 32];
         for b in 0..BLOCKS {
             let g = b / step;
             if b % step == 0 {
@@ -552,6 +581,7 @@ impl PacketDecoder {
                 None
             };
             let group_time = packet_time_ns + g as i64 * self.model.group_period_ns();
+            let mut n = 0usize;
             for ch in 0..32 {
                 let raw = u16::from_le_bytes([block[ch * 3], block[ch * 3 + 1]]);
                 if raw == 0 {
@@ -559,13 +589,7 @@ impl PacketDecoder {
                 }
                 let intensity = block[ch * 3 + 2];
                 let return_type = match other {
-                    None => {
-                        if mode == ReturnMode::Last {
-                            ReturnType::Last
-                        } else {
-                            ReturnType::Strongest
-                        }
-                    }
+                    None => single_type,
                     Some(o) => {
                         let oraw = u16::from_le_bytes([o[ch * 3], o[ch * 3 + 1]]);
                         if b % 2 == 1 && oraw == raw {
@@ -597,32 +621,39 @@ impl PacketDecoder {
                 if !(d >= range.min_m && d <= range.max_m) {
                     continue;
                 }
-                let azimuth = match self.options.interpolation {
+                let v = match self.options.interpolation {
                     AzimuthInterpolation::PacketRate => {
                         let dt = self.vd_timing[g][ch] - self.vd_timing[g][0];
-                        let v = (base[b] as f32 + rate * dt) + 36000.0f32;
-                        (v.round() as i64).rem_euclid(36000) as u16
+                        (base[b] as f32 + rate * dt) + 36000.0f32
                     }
-                    _ => {
-                        let period = (self.model.group_period_ns() as f32) / 1000.0;
-                        let v = base[b] as f32 + (diff[b] * self.offset_us[ch]) / period;
-                        (v.round() as i64).rem_euclid(36000) as u16
-                    }
+                    _ => base[b] as f32 + (diff[b] * self.offset_us[ch]) / period,
                 };
+                let azimuth = round_f32(v).rem_euclid(36000) as u16;
                 let (x, y, z) = geo.point(l, d, azimuth);
-                out.push(
-                    x,
-                    y,
-                    z,
-                    intensity,
-                    l.ring,
-                    laser as u8,
-                    group_time + self.offset_ns[ch],
-                    azimuth,
-                    d,
-                    return_type,
-                );
+                // n < 32 here: the mask only spares the bounds check.
+                let k = n & 31;
+                col_x[k] = x;
+                col_y[k] = y;
+                col_z[k] = z;
+                col_int[k] = intensity;
+                col_ring[k] = l.ring;
+                col_laser[k] = laser as u8;
+                col_time[k] = group_time + self.offset_ns[ch];
+                col_az[k] = azimuth;
+                col_range[k] = d;
+                col_type[k] = return_type;
+                n += 1;
             }
+            out.x.extend_from_slice(&col_x[..n]);
+            out.y.extend_from_slice(&col_y[..n]);
+            out.z.extend_from_slice(&col_z[..n]);
+            out.intensity.extend_from_slice(&col_int[..n]);
+            out.ring.extend_from_slice(&col_ring[..n]);
+            out.laser.extend_from_slice(&col_laser[..n]);
+            out.time_ns.extend_from_slice(&col_time[..n]);
+            out.azimuth.extend_from_slice(&col_az[..n]);
+            out.range_m.extend_from_slice(&col_range[..n]);
+            out.return_type.extend_from_slice(&col_type[..n]);
         }
         info.group_start[ngroups] = out.len();
         Ok(info)
@@ -940,6 +971,41 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string()
             .contains("VLS-128"));
+    }
+
+    #[test]
+    fn round_f32_is_f32_round() {
+        let check = |v: f32| {
+            let want = v.round() as i64;
+            assert_eq!(round_f32(v), want, "{v:e} ({:#x})", v.to_bits());
+        };
+        // Every 997th bit pattern: all exponents, both signs, NaNs and infinities.
+        for bits in (0..=u32::MAX).step_by(997) {
+            check(f32::from_bits(bits));
+        }
+        // Halves and their neighbours over the azimuth range and beyond 2^23.
+        for k in (0..120_000).chain((1 << 23) - 4..(1 << 23) + 4) {
+            let h = k as f32 + 0.5;
+            let (up, down) = (
+                f32::from_bits(h.to_bits() + 1),
+                f32::from_bits(h.to_bits() - 1),
+            );
+            for v in [h, up, down, -h, -up, -down] {
+                check(v);
+            }
+        }
+        for v in [
+            0.0,
+            -0.0,
+            0.49999997,
+            -0.49999997,
+            f32::MAX,
+            f32::MIN,
+            9.3e18,
+            -9.3e18,
+        ] {
+            check(v);
+        }
     }
 
     #[test]

@@ -80,8 +80,8 @@ impl Bin {
 ///
 /// 1. Samples whose host stamp repeats the previous sample's are left out of the envelope: a
 ///    host clock that did not tick says those packets arrived *earlier* than they did (a
-///    coarse capture clock — VeloView's Windows sample ticks every 15.6 ms), the one case
-///    where the offset lies below the envelope. The first sample after each tick is at most
+///    coarse capture clock — rust-lidar-utils' `velodyne_example.pcap` ticks every
+///    ~15.6 ms), the one case where the offset lies below the envelope. The first sample after each tick is at most
 ///    one packet spacing stale.
 /// 2. Device time is cut into fixed bins (10 ms to start with); each bin keeps its sample of
 ///    smallest offset (time and offset of that very sample, so wide bins are not biased).
@@ -93,6 +93,8 @@ impl Bin {
 ///    intercepts on that slope.
 /// 4. Jitter is the distribution of every sample's residual above that line, from a
 ///    reproducible uniform sample of at most [`CLOCK_JITTER_SAMPLES`] samples (exact below).
+///
+/// State is bounded (about 80 KB at most); [`ClockStats::summary`] costs O(bins²).
 #[derive(Debug, Clone)]
 pub struct ClockStats {
     n: u64,

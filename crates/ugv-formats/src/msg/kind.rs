@@ -175,8 +175,13 @@ pub(crate) fn layout(registry: &Registry, name: &str) -> Option<String> {
     Some(out)
 }
 
+/// Far longer than any standard type's layout, so a longer one cannot match: stopping there
+/// bounds the work for types that reuse a nested type many times, whose inlined layout grows
+/// exponentially with depth: a 4 KB definition used to hang `TypedKind::of`.
+const MAX_LAYOUT: usize = 64 << 10;
+
 fn layout_into(registry: &Registry, name: &str, out: &mut String, depth: usize) -> Option<()> {
-    if depth > MAX_NESTING {
+    if depth > MAX_NESTING || out.len() > MAX_LAYOUT {
         return None;
     }
     out.push('{');
@@ -335,5 +340,30 @@ mod tests {
             let reg = Registry::parse(k.name(), &text, DefinitionFormat::Ros1Msg).unwrap();
             assert_eq!(ros1_md5sum(&reg, None).unwrap(), k.ros1_md5sum(), "{k:?}");
         }
+    }
+
+    #[test]
+    fn exponential_layout_is_cut_short() {
+        // Each level holds the next one twice: inlined, 2^40 copies of the leaf.
+        let mut text = String::from("p/T0 a\n");
+        for i in 0..40 {
+            text.push_str(&format!(
+                "{}\nMSG: p/T{i}\np/T{} x\np/T{} y\n",
+                "=".repeat(80),
+                i + 1,
+                i + 1
+            ));
+        }
+        text.push_str(&format!("{}\nMSG: p/T40\nuint8 z\n", "=".repeat(80)));
+        let c = conn(
+            "sensor_msgs/Imu",
+            Encoding::Cdr,
+            &text,
+            DefinitionFormat::Ros2Msg,
+            None,
+        );
+        let start = std::time::Instant::now();
+        assert_eq!(TypedKind::of(&c), None);
+        assert!(start.elapsed() < std::time::Duration::from_secs(5));
     }
 }
