@@ -2,7 +2,8 @@
 //! benchmark (`bench/ingest_vs_peers.py`) sets beside the Python peers.
 //!
 //! `read_decode FILE [--raw] [--types pkg/Type,...]` prints one JSON line:
-//! `{"messages": n, "decoded": n, "bytes": n, "seconds": s}`.
+//! `{"messages": n, "decoded": n, "bytes": n, "seconds": s}`. With `--raw` every payload byte
+//! is read (folded into a checksum), as a peer that copies payloads out must do too.
 
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -35,11 +36,20 @@ fn main() {
         }),
         ..Filter::default()
     };
-    let (mut n, mut decoded, mut bytes) = (0u64, 0u64, 0u64);
+    let (mut n, mut decoded, mut bytes, mut fold) = (0u64, 0u64, 0u64, 0u64);
     r.read(&filter, &mut |m| {
         n += 1;
         bytes += m.data.len() as u64;
-        if !raw {
+        if raw {
+            // Touch every byte, 8 at a time: zero-copy delivery alone would not read them.
+            let mut it = m.data.chunks_exact(8);
+            for c in &mut it {
+                fold = fold.wrapping_add(u64::from_le_bytes(c.try_into().unwrap()));
+            }
+            for &b in it.remainder() {
+                fold = fold.wrapping_add(b as u64);
+            }
+        } else {
             if let Some(k) = kinds[m.connection as usize] {
                 let enc = conns[m.connection as usize].encoding;
                 if decode_typed(k, enc, &m.data).is_ok() {
@@ -51,7 +61,7 @@ fn main() {
     })
     .unwrap_or_else(|e| panic!("{e}"));
     println!(
-        "{{\"messages\": {n}, \"decoded\": {decoded}, \"bytes\": {bytes}, \"seconds\": {:.6}}}",
+        "{{\"messages\": {n}, \"decoded\": {decoded}, \"bytes\": {bytes}, \"checksum\": {fold}, \"seconds\": {:.6}}}",
         t0.elapsed().as_secs_f64()
     );
 }

@@ -1094,6 +1094,41 @@ fn walk(buf: &[u8], path: &Path, opts: &WalkOpts<'_>, visit: &mut Visit<'_>) -> 
     out
 }
 
+/// A chunk picked for an indexed read.
+struct Selected<'b> {
+    header: records::ChunkHeader,
+    data: Cow<'b, [u8]>,
+    start: usize,
+    end: usize,
+}
+
+/// Decompresses a whole chunk in one call, or `None` when it cannot (unknown compression,
+/// a declared size beyond the reservation bound, or damage): the caller then uses the
+/// recovering decoder, which keeps whatever prefix decodes.
+fn decompress_whole(h: &records::ChunkHeader, data: &[u8]) -> Option<Vec<u8>> {
+    if h.uncompressed_size > MAX_RESERVE
+        || h.uncompressed_size > (data.len() as u64).saturating_mul(64)
+    {
+        return None;
+    }
+    let size = h.uncompressed_size as usize;
+    match h.compression.as_str() {
+        "zstd" => zstd::bulk::decompress(data, size)
+            .ok()
+            .filter(|v| v.len() == size),
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            lz4_flex::frame::FrameDecoder::new(data)
+                .take(h.uncompressed_size)
+                .read_to_end(&mut out)
+                .ok()
+                .filter(|_| out.len() == size)
+                .map(|_| out)
+        }
+        _ => None,
+    }
+}
+
 /// Where a chunk lies in the file.
 #[derive(Clone, Copy)]
 struct ChunkPos {
@@ -1346,7 +1381,9 @@ impl LogReader for McapFile {
                 .filter(|(_, &cid)| want[cid as usize])
                 .map(|(&ch, _)| ch)
                 .collect();
-            let mut scratch = Vec::new();
+            // Select the chunks to read (cheap: record framing only), then decompress them
+            // two at a time on worker threads while this thread visits them in file order.
+            let mut selected: Vec<Selected<'_>> = Vec::new();
             for ci in chunks {
                 if !time_ok(ci.message_start_time, ci.message_end_time) {
                     continue;
@@ -1382,8 +1419,13 @@ impl LogReader for McapFile {
                         continue;
                     }
                 };
-                let (header, data) = match parse_record(op::CHUNK, body) {
-                    Ok(Record::Chunk { header, data }) => (header, data),
+                match parse_record(op::CHUNK, body) {
+                    Ok(Record::Chunk { header, data }) => selected.push(Selected {
+                        header,
+                        data,
+                        start,
+                        end,
+                    }),
                     Ok(_) => unreachable!("parse_record(CHUNK) yields a chunk"),
                     Err(e) => {
                         report.damage.push(damage(
@@ -1391,28 +1433,72 @@ impl LogReader for McapFile {
                             ci.chunk_start_offset,
                             format!("bad chunk record: {e}"),
                         ));
-                        continue;
                     }
-                };
-                let r = decode_chunk(
-                    &mut scratch,
-                    &header,
-                    &data,
-                    true,
-                    ChunkPos {
-                        chunk: start as u64,
-                        data: (end - data.len()) as u64,
-                        end: end as u64,
-                    },
-                    true,
-                    &mut visit,
-                );
-                if let Some(e) = r.error {
-                    report.damage.push(damage(path, start as u64, e));
                 }
-                release(start, end);
-                if r.flow.is_break() {
-                    break;
+            }
+            let mut scratch = Vec::new();
+            let mut visit_one = |c: &Selected<'_>, pre: Option<Vec<u8>>| -> ControlFlow<()> {
+                let pos = ChunkPos {
+                    chunk: c.start as u64,
+                    data: (c.end - c.data.len()) as u64,
+                    end: c.end as u64,
+                };
+                // A chunk decompressed ahead is visited as stored bytes; anything the
+                // one-shot path could not decode goes through the recovering decoder.
+                let r = match pre {
+                    Some(bytes) => {
+                        let mut raw = c.header.clone();
+                        raw.compression = String::new();
+                        decode_chunk(&mut scratch, &raw, &bytes, true, pos, true, &mut visit)
+                    }
+                    None => decode_chunk(
+                        &mut scratch,
+                        &c.header,
+                        &c.data,
+                        true,
+                        pos,
+                        true,
+                        &mut visit,
+                    ),
+                };
+                if let Some(e) = r.error {
+                    report.damage.push(damage(path, c.start as u64, e));
+                }
+                release(c.start, c.end);
+                r.flow
+            };
+            let parallel =
+                selected.len() >= 4 && selected.iter().all(|c| !c.header.compression.is_empty());
+            if parallel {
+                std::thread::scope(|scope| {
+                    const WORKERS: usize = 2;
+                    let mut rxs = Vec::new();
+                    for w in 0..WORKERS {
+                        let (tx, rx) = std::sync::mpsc::sync_channel::<Option<Vec<u8>>>(2);
+                        rxs.push(rx);
+                        let sel = &selected;
+                        scope.spawn(move || {
+                            for c in sel.iter().skip(w).step_by(WORKERS) {
+                                if tx.send(decompress_whole(&c.header, &c.data)).is_err() {
+                                    return;
+                                }
+                            }
+                        });
+                    }
+                    for (i, c) in selected.iter().enumerate() {
+                        let pre = rxs[i % WORKERS].recv().ok().flatten();
+                        if visit_one(c, pre).is_break() {
+                            break;
+                        }
+                    }
+                    // Dropping the receivers stops the workers.
+                    drop(rxs);
+                });
+            } else {
+                for c in &selected {
+                    if visit_one(c, None).is_break() {
+                        break;
+                    }
                 }
             }
         } else {

@@ -1887,6 +1887,35 @@ mod tests {
         std::fs::remove_file(&empty).unwrap();
     }
 
+    #[test]
+    fn from_bytes_reads_like_open() {
+        let recs = vec![
+            (T0_S, 0, data_frame(1)),
+            (T0_S, 1, arp_frame()),
+            (T0_S + 1, 0, position_frame(2)),
+        ];
+        let mut bytes = pcap(Order::Be, true, 1, &recs);
+        bytes.extend([9; 7]);
+        let path = temp_file("from-bytes.pcap", &bytes);
+        let mut from_file = PcapFile::open(&path).unwrap();
+        let mut in_memory = PcapFile::from_bytes(bytes, &path, PcapOptions::default()).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(in_memory.paths(), from_file.paths());
+        assert_eq!(in_memory.summary().unwrap(), from_file.summary().unwrap());
+        assert_eq!(in_memory.scan_report(), from_file.scan_report());
+        let mut got = [Vec::new(), Vec::new()];
+        for (r, out) in [&mut from_file, &mut in_memory].into_iter().zip(&mut got) {
+            let report = r
+                .read(&Filter::default(), &mut |m| {
+                    out.push((m.connection, m.log_time_ns, m.data.into_owned()));
+                    ControlFlow::Continue(())
+                })
+                .unwrap();
+            assert_eq!(report.messages, 2);
+        }
+        assert_eq!(got[0], got[1]);
+    }
+
     // ---- never panic ----
 
     fn small_capture() -> Vec<u8> {

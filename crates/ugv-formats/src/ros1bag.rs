@@ -917,6 +917,26 @@ mod tests {
     }
 
     #[test]
+    fn from_bytes_reads_like_open() {
+        for bag in [unindexed_bag(4), unindexed_bag(4)[..4400].to_vec()] {
+            let (from_file, file_report) = read_all(&bag);
+            let mut in_memory = Ros1Bag::from_bytes(bag, Path::new("mem.bag")).unwrap();
+            let mut got = Vec::new();
+            let report = in_memory
+                .read(&Filter::default(), &mut |m| {
+                    got.push((m.connection, m.log_time_ns, m.data.into_owned()));
+                    ControlFlow::Continue(())
+                })
+                .unwrap();
+            assert_eq!(got, from_file);
+            assert_eq!(report.messages, file_report.messages);
+            assert_eq!(report.damage.len(), file_report.damage.len());
+            assert_eq!(in_memory.paths(), [PathBuf::from("mem.bag")]);
+        }
+        assert!(Ros1Bag::from_bytes(b"#ROSBAG V1.2\n".to_vec(), Path::new("x")).is_err());
+    }
+
+    #[test]
     fn bad_magic_is_an_error() {
         let p = std::env::temp_dir().join(format!("ugv-badmagic-{}", std::process::id()));
         std::fs::write(&p, b"#ROSBAG V1.2\nxxxx").unwrap();
