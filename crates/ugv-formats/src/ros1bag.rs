@@ -193,6 +193,29 @@ struct ChunkData<'a> {
     damage: Option<String>,
 }
 
+/// Largest decompressed chunk read. roscpp drops any message over 10^9 bytes ("a message of
+/// over a gigabyte was predicted in tcpros"), and a recorder's chunk is 768 KB or one large
+/// message, so a bigger declared size is a damaged or hostile field: honouring it let a
+/// 2.4 KB bz2 chunk of zeros allocate 4 GiB (found by the `ros1bag` fuzz target's OOM limit).
+pub const MAX_CHUNK_LEN: usize = 1 << 30;
+
+/// Reads at most `size` bytes into `out`, growing it by doubling but never past `size`, so
+/// the declared size bounds the allocation (`read_to_end` alone may double past it).
+fn read_capped(r: impl Read, size: usize, out: &mut Vec<u8>) -> std::io::Result<()> {
+    let mut r = r.take(size as u64);
+    loop {
+        let grow = out.capacity().max(64 << 10).min(size - out.len());
+        if grow == 0 {
+            return Ok(());
+        }
+        out.reserve_exact(grow);
+        let spare = out.capacity() - out.len();
+        if (&mut r).take(spare as u64).read_to_end(out)? < spare {
+            return Ok(());
+        }
+    }
+}
+
 /// Decompresses a chunk record's data. A truncated or corrupt chunk yields what could be
 /// decompressed plus a damage note, so complete messages inside are still recovered.
 fn decompress<'a>(
@@ -222,12 +245,18 @@ fn decompress<'a>(
                 damage,
             });
         }
-        b"bz2" => bzip2::read::BzDecoder::new(data)
-            .take(size as u64)
-            .read_to_end(&mut out),
-        b"lz4" => lz4_flex::frame::FrameDecoder::new(data)
-            .take(size as u64)
-            .read_to_end(&mut out),
+        b"bz2" | b"lz4" if size > MAX_CHUNK_LEN => {
+            return Ok(ChunkData {
+                bytes: Cow::Borrowed(&[]),
+                damage: Some(format!(
+                    "{} chunk declares {size} bytes uncompressed, over the {MAX_CHUNK_LEN}-byte \
+                     limit: not decompressed",
+                    text(compression)
+                )),
+            })
+        }
+        b"bz2" => read_capped(bzip2::read::BzDecoder::new(data), size, &mut out),
+        b"lz4" => read_capped(lz4_flex::frame::FrameDecoder::new(data), size, &mut out),
         other => {
             return Err(Error::UnsupportedCompression {
                 path: path.to_path_buf(),
@@ -934,6 +963,55 @@ mod tests {
             assert_eq!(in_memory.paths(), [PathBuf::from("mem.bag")]);
         }
         assert!(Ros1Bag::from_bytes(b"#ROSBAG V1.2\n".to_vec(), Path::new("x")).is_err());
+    }
+
+    /// A chunk record holding `inner` compressed with bz2 and declaring `size`.
+    fn bz2_chunk(inner: &[u8], size: u32) -> Vec<u8> {
+        use std::io::Write;
+        let mut enc = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::fast());
+        enc.write_all(inner).unwrap();
+        rec(
+            &[
+                ("op", &[OP_CHUNK]),
+                ("compression", b"bz2"),
+                ("size", &size.to_le_bytes()),
+            ],
+            &enc.finish().unwrap(),
+        )
+    }
+
+    #[test]
+    fn chunk_declaring_more_than_the_limit_is_damage_not_allocation() {
+        // The fuzzer's case was 2.4 KB of bz2 expanding to 3 GB of zeros under size
+        // 0xffffffff; any stream will do once the declared size is over the limit.
+        let good = unindexed_bag(3);
+        let chunk_at = MAGIC.len() + 4096;
+        let mut bag = good[..chunk_at].to_vec();
+        bag.extend(bz2_chunk(&[0; 1 << 16], u32::MAX));
+        bag.extend(&good[chunk_at..]);
+        let (got, rep) = read_all(&bag);
+        assert_eq!(
+            got.len(),
+            3,
+            "the chunk after the refused one is still read"
+        );
+        assert_eq!(rep.damage.len(), 1, "{:?}", rep.damage);
+        assert_eq!(rep.damage[0].offset, chunk_at as u64);
+        assert!(rep.damage[0].what.contains("over the"), "{:?}", rep.damage);
+    }
+
+    #[test]
+    fn decompression_stops_at_the_declared_size() {
+        let chunk = bz2_chunk(&[0; 300_000], 1000);
+        let Ok(Some(r)) = frame(&chunk, 0) else {
+            panic!("chunk does not frame")
+        };
+        let out = decompress(Path::new("x"), 0, r.header, r.data, false).unwrap();
+        assert_eq!((out.bytes.len(), out.damage), (1000, None));
+        let mut out = Vec::new();
+        read_capped(std::io::repeat(7), 300_000, &mut out).unwrap();
+        assert_eq!(out.len(), 300_000);
+        assert!(out.capacity() <= 300_000, "grew to {}", out.capacity());
     }
 
     #[test]
