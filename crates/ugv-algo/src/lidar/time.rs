@@ -470,7 +470,8 @@ pub fn parse_position_packet(bytes: &[u8]) -> Result<PositionPacket> {
         None
     };
     let gprmc = match &nmea {
-        Some(s) if s.len() > 6 && &s[3..6] == "RMC" => Some(parse_gprmc(s)?),
+        // `get`: lossy text may hold multi-byte replacement characters anywhere.
+        Some(s) if s.get(3..6) == Some("RMC") => Some(parse_gprmc(s)?),
         _ => None,
     };
     Ok(PositionPacket {
@@ -479,6 +480,22 @@ pub fn parse_position_packet(bytes: &[u8]) -> Result<PositionPacket> {
         nmea,
         gprmc,
     })
+}
+
+#[cfg(test)]
+mod nmea_regressions {
+    use super::*;
+
+    /// Found by the velodyne_packet fuzz target: lossy NMEA text with a multi-byte
+    /// replacement character inside the sentence name panicked on a byte-index slice.
+    #[test]
+    fn multibyte_text_in_position_packets_is_not_a_panic() {
+        let mut p = vec![0u8; POSITION_PACKET_LEN];
+        p[206..212].copy_from_slice(b"$G\xff\xfeMC");
+        let _ = parse_position_packet(&p);
+        let _ = parse_gprmc("\u{fffd}GPRMC,1*00");
+        let _ = parse_gprmc("$\u{fffd}*");
+    }
 }
 
 fn days_from_civil(y: i32, m: u32, d: u32) -> i64 {
@@ -505,7 +522,7 @@ pub fn parse_gprmc(sentence: &str) -> Result<Gprmc> {
                         &s[star + 1..]
                     ))
                 })?;
-            let body = &s[1..star];
+            let body = s.get(1..star).unwrap_or("");
             let got = body.bytes().fold(0u8, |a, b| a ^ b);
             (body, got == want)
         }
