@@ -277,14 +277,10 @@ impl Exporter {
                 let (rows, cols) = (image.rows as u32, image.columns as u32);
                 let range = image.to_u16();
                 let name = format!("range-{idx:06}.png");
-                let path = self.dir.join(&name);
-                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cols, rows, range)
-                    .expect("buffer matches the image size")
-                    .save_with_format(&path, image::ImageFormat::Png)
-                    .map_err(|e| LidarStageError::Image {
-                        path: path.clone(),
-                        detail: e.to_string(),
-                    })?;
+                let img =
+                    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(cols, rows, range)
+                        .expect("buffer matches the image size");
+                save_png(&self.dir.join(&name), &img.into())?;
                 self.files.push(name);
                 let inten: Vec<u8> = image
                     .intensity
@@ -292,14 +288,9 @@ impl Exporter {
                     .map(|&v| v.clamp(0.0, 255.0) as u8)
                     .collect();
                 let name = format!("intensity-{idx:06}.png");
-                let path = self.dir.join(&name);
-                image::GrayImage::from_raw(cols, rows, inten)
-                    .expect("buffer matches the image size")
-                    .save_with_format(&path, image::ImageFormat::Png)
-                    .map_err(|e| LidarStageError::Image {
-                        path: path.clone(),
-                        detail: e.to_string(),
-                    })?;
+                let img = image::GrayImage::from_raw(cols, rows, inten)
+                    .expect("buffer matches the image size");
+                save_png(&self.dir.join(&name), &img.into())?;
                 self.files.push(name);
             }
         }
@@ -314,6 +305,14 @@ impl Exporter {
         });
         Ok(())
     }
+}
+
+fn save_png(path: &Path, img: &image::DynamicImage) -> Result<(), LidarStageError> {
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| LidarStageError::Image {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })
 }
 
 fn points_table() -> Table {

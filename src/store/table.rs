@@ -350,3 +350,19 @@ pub fn read_table(path: &Path) -> Result<DataFrame, TableError> {
             source,
         })
 }
+
+/// The blob references of a stream table's rows (`blob_chunk`, `blob_offset`, `blob_len`).
+pub fn blob_refs(df: &DataFrame) -> PolarsResult<Vec<crate::store::blob::BlobRef>> {
+    let col = |n: &str| -> PolarsResult<Vec<u32>> {
+        let ca = df.column(n)?.u32()?;
+        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(0)).collect())
+    };
+    let (c, o, l) = (col("blob_chunk")?, col("blob_offset")?, col("blob_len")?);
+    Ok((0..df.height())
+        .map(|i| crate::store::blob::BlobRef {
+            chunk: c[i],
+            offset: o[i],
+            len: l[i],
+        })
+        .collect())
+}

@@ -201,14 +201,9 @@ fn pcap_packets_round_trip_through_the_blob_store() {
     }
     assert_eq!(payloads.len(), 84);
     let col = |n: &str| df.column(n).unwrap().u32().unwrap().clone();
-    let (c, o, l) = (col("blob_chunk"), col("blob_offset"), col("blob_len"));
+    let refs = ugvdata::store::table::blob_refs(&df).unwrap();
     for (i, payload) in payloads.iter().enumerate() {
-        let r = ugvdata::store::blob::BlobRef {
-            chunk: c.get(i).unwrap(),
-            offset: o.get(i).unwrap(),
-            len: l.get(i).unwrap(),
-        };
-        assert_eq!(blobs.get(r).unwrap(), &payload[..], "packet {i}");
+        assert_eq!(blobs.get(refs[i]).unwrap(), &payload[..], "packet {i}");
         let dev = col("device_time_us").get(i).unwrap();
         assert_eq!(
             dev,
@@ -447,16 +442,12 @@ fn nebula_db3_without_definitions_ingests_velodyne_scans() {
     // every packet is a VLP-16 (0x22) dual-return (0x39) data packet
     let mut blobs =
         ugvdata::store::blob::BlobReader::open(&out.join(lidar["blob"].as_str().unwrap())).unwrap();
-    let col = |n: &str| df.column(n).unwrap().u32().unwrap().clone();
-    let (c, o, l) = (col("blob_chunk"), col("blob_offset"), col("blob_len"));
-    for i in 0..df.height() {
-        let p = blobs
-            .get(ugvdata::store::blob::BlobRef {
-                chunk: c.get(i).unwrap(),
-                offset: o.get(i).unwrap(),
-                len: l.get(i).unwrap(),
-            })
-            .unwrap();
+    for (i, r) in ugvdata::store::table::blob_refs(&df)
+        .unwrap()
+        .into_iter()
+        .enumerate()
+    {
+        let p = blobs.get(r).unwrap();
         assert_eq!(
             (p.len(), p[0], p[1], p[1204], p[1205]),
             (1206, 0xff, 0xee, 0x39, 0x22),

@@ -1595,14 +1595,7 @@ mod tests {
     }
 
     fn read_all(f: &mut McapFile) -> (Vec<(u32, u64, Vec<u8>)>, ReadReport) {
-        let mut got = Vec::new();
-        let rep = f
-            .read(&Filter::default(), &mut |m: Message<'_>| {
-                got.push((m.connection, m.log_time_ns, m.data.to_vec()));
-                ControlFlow::Continue(())
-            })
-            .unwrap();
-        (got, rep)
+        crate::reader::read_all(f).unwrap()
     }
 
     #[test]

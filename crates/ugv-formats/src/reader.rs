@@ -28,6 +28,19 @@ pub trait LogReader {
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport>;
 }
 
+/// A message copied out of its reader: (connection, log time ns, bytes).
+pub type OwnedMessage = (u32, u64, Vec<u8>);
+
+/// Reads every message into memory: for tests and small logs.
+pub fn read_all(reader: &mut dyn LogReader) -> Result<(Vec<OwnedMessage>, ReadReport)> {
+    let mut got = Vec::new();
+    let rep = reader.read(&crate::Filter::default(), &mut |m| {
+        got.push((m.connection, m.log_time_ns, m.data.into_owned()));
+        std::ops::ControlFlow::Continue(())
+    })?;
+    Ok((got, rep))
+}
+
 /// Path of the first file, for messages.
 pub(crate) fn first_path(paths: &[PathBuf]) -> &Path {
     paths.first().map(|p| p.as_path()).unwrap_or(Path::new(""))
