@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use ugvdata::config::PipelineConfig;
 use ugvdata::exit;
-use ugvdata::stages::{info, ingest, lidar};
+use ugvdata::stages::{demo, info, ingest, lidar, simulate};
 
 #[derive(Parser)]
 #[command(
@@ -22,7 +22,7 @@ Reads ROS1 bags, ROS2 bags (sqlite3 and MCAP storage), plain MCAP and raw Velody
 captures; the format is detected from the file's first bytes.\n\n\
 Exit codes: 0 ok, 1 error, 2 usage, 3 completed but damaged input lost data \
 (everything intact before the damage was recovered).",
-    after_help = "Examples:\n  ugvdata info drive.bag\n  ugvdata ingest drive.bag velodyne.pcap --out drives/d1\n\nRun `ugvdata <command> --help` for each command's options."
+    after_help = "Examples:\n  ugvdata demo\n  ugvdata simulate --world corridor --seconds 60 --out sim/c1 --lidar-pcap\n  ugvdata info drive.bag\n  ugvdata ingest drive.bag velodyne.pcap --out drives/d1\n\nRun `ugvdata <command> --help` for each command's options."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -72,6 +72,85 @@ into place when complete. Exit 3 when damaged input lost data (everything intact
         /// Replace an existing drive directory.
         #[arg(long)]
         force: bool,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Simulate a drive (corridor or campus world) in real log formats: bag, MCAP, pcap, TUM.
+    #[command(after_help = "Examples:\n  \
+ugvdata simulate --world corridor --seconds 120 --seed 7 --out sim/corridor --lidar-pcap\n  \
+ugvdata simulate --world campus --route unseen --seconds 600 --format both --out sim/campus\n  \
+ugvdata simulate --world corridor --seconds 3600 --format mcap --out sim/hour --json\n\n\
+Writes drive.bag and/or drive.mcap (camera JPEG 640x480 at 30 Hz, CameraInfo, VLP-16 \
+VelodyneScan at 10 Hz, /teleop/cmd_vel Twist at 20 Hz, wheel odometry 50 Hz, visual odometry \
+15 Hz, ground truth 10 Hz, IMU 100 Hz, TF), optionally velodyne.pcap, gt.tum/wheel.tum/vo.tum, \
+regions.geojson (campus) and simulate.json (options, counts, sha256 of every file). The same \
+options give byte-identical files on any thread count.")]
+    Simulate {
+        /// Which world.
+        #[arg(long, value_enum, default_value = "corridor")]
+        world: WorldArg,
+        /// Campus route: `training` (little off-road) or `unseen` (about half off-road).
+        #[arg(long, default_value = "training")]
+        route: String,
+        /// Drive length in seconds.
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Seed of everything random.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Log container(s) to write.
+        #[arg(long, value_enum, default_value = "bag")]
+        format: SimFormat,
+        /// Also write the LiDAR's UDP stream as velodyne.pcap.
+        #[arg(long)]
+        lidar_pcap: bool,
+        /// Chunk compression of drive.bag.
+        #[arg(long, value_enum, default_value = "none")]
+        bag_compression: BagCompressionArg,
+        /// Also publish raw sensor_msgs/Image frames on /camera/image_raw at this rate (Hz).
+        #[arg(long, default_value_t = 0.0)]
+        raw_images: f64,
+        /// Render the camera at 1/N resolution and upscale (1 = full detail, 2 = fast).
+        #[arg(long, default_value_t = 2)]
+        camera_subsample: u32,
+        /// JPEG quality.
+        #[arg(long, default_value_t = 80)]
+        jpeg_quality: u8,
+        /// Drive start, Unix seconds (default 2024-05-01T11:59:40Z: the LiDAR's hour counter wraps 20 s in).
+        #[arg(long)]
+        start: Option<f64>,
+        /// Write ray-cast truth (truth/lidar_points.csv, truth/cmd_vel.csv) for the first N seconds.
+        #[arg(long, default_value_t = 0.0)]
+        truth_seconds: f64,
+        /// Replace an existing output directory.
+        #[arg(long)]
+        force: bool,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the whole pipeline on built-in synthetic drives: the first thing to try.
+    #[command(after_help = "Examples:\n  \
+ugvdata demo\n  \
+ugvdata demo --out /tmp/demo --seed 42\n  \
+ugvdata demo --json | jq .steps\n\n\
+Simulates a short corridor drive and a short campus drive (a new seed each run unless --seed), \
+ingests them, decodes LiDAR range images, and runs each later stage as it exists; prints where \
+every output lies.")]
+    Demo {
+        /// Output directory (an earlier demo there is replaced).
+        #[arg(long, short, default_value = "ugvdata-demo")]
+        out: PathBuf,
+        /// Seed (default: a new one each run, printed so the run can be repeated).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Seconds per simulated drive.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
         /// Print a machine-readable JSON summary.
         #[arg(long)]
         json: bool,
@@ -137,6 +216,29 @@ the field of view from left (+FOV) to right (-FOV); the nearest return wins a ce
     },
 }
 
+/// Simulated world.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum WorldArg {
+    Corridor,
+    Campus,
+}
+
+/// Containers `simulate` writes.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SimFormat {
+    Bag,
+    Mcap,
+    Both,
+}
+
+/// ROS1 bag chunk compression.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BagCompressionArg {
+    None,
+    Lz4,
+    Bz2,
+}
+
 /// Scan time stamp choice.
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum StampArg {
@@ -191,6 +293,22 @@ fn progress(enabled: bool, what: &str) -> ProgressBar {
     bar.set_style(
         ProgressStyle::with_template(
             "{prefix} [{elapsed_precise}] {wide_bar} {pos}/{len} msgs ({per_sec}, eta {eta})",
+        )
+        .expect("valid template"),
+    );
+    bar.set_prefix(what.to_string());
+    bar
+}
+
+/// A progress bar over simulated seconds (tenths), hidden when piped.
+fn seconds_bar(enabled: bool, what: &str, seconds: f64) -> ProgressBar {
+    if !enabled || !std::io::stderr().is_terminal() {
+        return ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
+    }
+    let bar = ProgressBar::new((seconds * 10.0) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {wide_bar} {percent}% of the drive (eta {eta})",
         )
         .expect("valid template"),
     );
@@ -307,6 +425,118 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
                 print_out(&s)?;
             }
             Ok(if o.lossy { exit::DATA_LOSS } else { exit::OK })
+        }
+        Command::Simulate {
+            world,
+            route,
+            seconds,
+            seed,
+            out,
+            format,
+            lidar_pcap,
+            bag_compression,
+            raw_images,
+            camera_subsample,
+            jpeg_quality,
+            start,
+            truth_seconds,
+            force,
+            json,
+        } => {
+            use ugv_formats::write::ros1bag::BagCompression;
+            let mut opts = ugv_sim::SimOptions {
+                world: match world {
+                    WorldArg::Corridor => ugv_sim::world::WorldKind::Corridor,
+                    WorldArg::Campus => ugv_sim::world::WorldKind::Campus,
+                },
+                route,
+                seconds,
+                seed,
+                bag: (format != SimFormat::Mcap).then_some(match bag_compression {
+                    BagCompressionArg::None => BagCompression::None,
+                    BagCompressionArg::Lz4 => BagCompression::Lz4,
+                    BagCompressionArg::Bz2 => BagCompression::Bz2,
+                }),
+                mcap: format != SimFormat::Bag,
+                pcap: lidar_pcap,
+                raw_image_hz: raw_images,
+                truth_seconds,
+                ..Default::default()
+            };
+            if !(1..=4).contains(&camera_subsample) {
+                anyhow::bail!("--camera-subsample {camera_subsample}: expected 1, 2 or 4");
+            }
+            if !(1..=100).contains(&jpeg_quality) {
+                anyhow::bail!("--jpeg-quality {jpeg_quality}: expected 1..=100");
+            }
+            opts.camera.subsample = camera_subsample;
+            opts.camera.quality = jpeg_quality;
+            if let Some(s) = start {
+                if !(0.0..4.0e9).contains(&s) {
+                    anyhow::bail!("--start {s}: expected Unix seconds between 1970 and 2096 (ROS1 time is 32-bit)");
+                }
+                opts.start_ns = (s * 1e9).round() as i64;
+            }
+            let bar = seconds_bar(!json, "simulate", seconds);
+            let rep =
+                simulate::simulate(&opts, &out, force, &|s| bar.set_position((s * 10.0) as u64))
+                    .with_context(|| format!("simulating into {}", out.display()))?;
+            bar.finish_and_clear();
+            if json {
+                print_out(&(serde_json::to_string_pretty(&rep)? + "\n"))?;
+            } else {
+                let s = &rep.summary;
+                let mut t = format!(
+                    "{} drive ({} route), {:.0} s, seed {}: {:.0} m driven, {} laps\n",
+                    s.world, s.route, s.seconds, s.seed, s.distance_m, s.laps
+                );
+                for (topic, n) in &s.messages {
+                    t += &format!("  {topic:32} {n:8} msgs\n");
+                }
+                t += &format!("  LiDAR: {} data packets, {} position packets; device clock {:+.3} s from host, {:+.1} ppm\n",
+                    s.lidar_packets, s.position_packets, s.lidar_device_offset_s, s.lidar_drift_ppm);
+                let bal: Vec<String> = s
+                    .steering_balance
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v}"))
+                    .collect();
+                t += &format!("  steering commands: {}\n", bal.join(", "));
+                if !s.region_share.is_empty() {
+                    let r: Vec<String> = s
+                        .region_share
+                        .iter()
+                        .map(|(k, v)| format!("{k} {:.0}%", v * 100.0))
+                        .collect();
+                    t += &format!("  regions along the route: {}\n", r.join(", "));
+                }
+                for f in &rep.outputs {
+                    t += &format!("  {} ({} bytes)\n", out.join(&f.path).display(), f.bytes);
+                }
+                print_out(&t)?;
+            }
+            Ok(exit::OK)
+        }
+        Command::Demo {
+            out,
+            seed,
+            seconds,
+            json,
+        } => {
+            let bar = seconds_bar(!json, "demo", seconds);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] {msg} {wide_bar} {percent}%",
+                )
+                .expect("valid template"),
+            );
+            let rep = demo::run(&demo::DemoRequest { out, seed, seconds }, &bar)?;
+            bar.finish_and_clear();
+            if json {
+                print_out(&(serde_json::to_string_pretty(&rep)? + "\n"))?;
+            } else {
+                print_out(&demo::render(&rep))?;
+            }
+            Ok(exit::OK)
         }
         Command::Info { path, json, scan } => {
             if info::is_drive_store(&path) {

@@ -1,5 +1,7 @@
 //! Pipeline stages: orchestration of readers, algorithms and the store.
 
+pub mod demo;
 pub mod info;
 pub mod ingest;
 pub mod lidar;
+pub mod simulate;

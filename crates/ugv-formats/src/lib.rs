@@ -15,6 +15,7 @@ pub mod ros1bag;
 pub mod rosbag2;
 pub mod types;
 mod util;
+pub mod write;
 
 pub use detect::{detect, open};
 pub use error::{Error, Result};

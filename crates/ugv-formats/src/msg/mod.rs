@@ -12,9 +12,11 @@ mod codec;
 mod cursor;
 mod decode;
 mod definition;
+mod encode;
 mod idl;
 mod kind;
 mod md5;
+mod ros1defs;
 #[cfg(test)]
 mod testutil;
 mod typed;
@@ -28,8 +30,10 @@ pub use definition::{
     normalize_type_name, parse_definition, ArrayKind, Constant, Field, FieldType, Primitive,
     Registry, Schema, MAX_NESTING,
 };
+pub use encode::*;
 pub use kind::TypedKind;
 pub use md5::ros1_md5sum;
+pub use ros1defs::{ros1_definition, Ros1Definition};
 pub use typed::{
     decode_typed, CameraInfo, CompressedImage, Header, Image, Imu, NavSatFix, Odometry,
     PointCloud2, PointField, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, TfMessage,

@@ -1,0 +1,907 @@
+//! The drive loop: one simulated second at a time, the driver and the sequential sensors
+//! step in order, camera frames and LiDAR packets are rendered in parallel, and messages are
+//! written in receive-time order. Memory holds one second of data, whatever the drive length.
+
+use std::collections::BTreeMap;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use ugv_formats::msg::{
+    encode_camera_info, encode_compressed_image, encode_image, encode_imu, encode_odometry,
+    encode_pose_stamped, encode_tf, encode_twist, encode_velodyne_scan, CameraInfo,
+    CompressedImage, Header, Image, Imu, Odometry, Pose, PoseStamped, Quaternion, Ros1Encoder,
+    TfMessage, TransformStamped, Twist, Vector3, VelodynePacket, VelodyneScan,
+};
+use ugv_formats::write::ros1bag::BagCompression;
+
+use crate::output::{seconds, LogSinks, PcapSink, TextSink, Topic};
+use crate::rng::{hash3, unit, Rng};
+use crate::route::{lerp, Driver, State, STEP};
+use crate::sensors::camera::{encode_jpeg, render, CameraModel, CameraPose};
+use crate::sensors::odometry::{quat_rpy, ImuModel, OdomEstimate, VisualOdometry, WheelOdometry};
+use crate::sensors::vlp16::{
+    data_packet, position_packet, ring_of, LidarClock, TruthPoint, PACKET_LEN, PACKET_NS,
+};
+use crate::world::{World, WorldKind};
+
+/// What went wrong while simulating.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// Writing an output file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Invalid options.
+    #[error("{0}")]
+    Options(String),
+    /// A message or image could not be encoded.
+    #[error("encoding: {0}")]
+    Encode(String),
+}
+
+impl SimError {
+    /// Wraps an I/O error with its path.
+    pub fn io(path: &Path, source: std::io::Error) -> SimError {
+        SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
+/// Options of one simulated drive.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    /// Which world.
+    pub world: WorldKind,
+    /// Campus route (`training`, `unseen`); ignored for the corridor.
+    pub route: String,
+    /// Drive length (s).
+    pub seconds: f64,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Drive start, ns since the epoch (host and true clock).
+    pub start_ns: i64,
+    /// Write `drive.bag` with this chunk compression.
+    pub bag: Option<BagCompression>,
+    /// Write `drive.mcap`.
+    pub mcap: bool,
+    /// Write `velodyne.pcap`.
+    pub pcap: bool,
+    /// Also publish raw `sensor_msgs/Image` frames at this rate (Hz), 0 = none.
+    pub raw_image_hz: f64,
+    /// Camera model.
+    pub camera: CameraModel,
+    /// Write ray-cast truth (`truth/`) for the first this many seconds of LiDAR.
+    pub truth_seconds: f64,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            world: WorldKind::Corridor,
+            route: "training".into(),
+            seconds: 60.0,
+            seed: 1,
+            // 2024-05-01T11:59:40Z: the device's top-of-hour counter wraps 20 s in.
+            start_ns: 1_714_564_780_000_000_000,
+            bag: Some(BagCompression::None),
+            mcap: false,
+            pcap: false,
+            raw_image_hz: 0.0,
+            camera: CameraModel::default(),
+            truth_seconds: 0.0,
+        }
+    }
+}
+
+/// What a simulated drive contains.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct SimSummary {
+    /// World name.
+    pub world: String,
+    /// Route name.
+    pub route: String,
+    /// Seed.
+    pub seed: u64,
+    /// Drive length (s).
+    pub seconds: f64,
+    /// Start (ns since the epoch).
+    pub start_ns: i64,
+    /// Distance driven (m).
+    pub distance_m: f64,
+    /// Completed laps of the route.
+    pub laps: u32,
+    /// Messages per topic.
+    pub messages: BTreeMap<String, u64>,
+    /// LiDAR data packets.
+    pub lidar_packets: u64,
+    /// LiDAR position packets.
+    pub position_packets: u64,
+    /// Device clock minus host clock at the start (s).
+    pub lidar_device_offset_s: f64,
+    /// Device clock drift (ppm).
+    pub lidar_drift_ppm: f64,
+    /// Steering commands by class (|angular.z| ≤ 0.1 rad/s is straight).
+    pub steering_balance: BTreeMap<String, u64>,
+    /// Share of ground-truth poses per region class (campus).
+    pub region_share: BTreeMap<String, f64>,
+    /// Files written (relative to the output directory).
+    pub files: Vec<String>,
+}
+
+struct Msg {
+    recv_ns: i64,
+    stamp_ns: i64,
+    topic: Topic,
+    seq: u64,
+    data: Vec<u8>,
+}
+
+fn latency_ns(topic: Topic, seed: u64, seq: u64) -> i64 {
+    let base_us = match topic {
+        Topic::Jpeg | Topic::Raw | Topic::Info => 28_000.0,
+        Topic::Scan => 2_000.0,
+        Topic::Cmd => 0.0,
+        Topic::Wheel => 3_000.0,
+        Topic::Vo => 40_000.0,
+        Topic::Gt => 5_000.0,
+        Topic::Imu | Topic::Tf => 1_000.0,
+        Topic::TfStatic => 0.0,
+    };
+    if base_us == 0.0 {
+        return 0;
+    }
+    let jitter = unit(hash3(seed, 500 + topic as u64, seq, 0));
+    ((base_us * (0.8 + 0.4 * jitter)) * 1000.0) as i64
+}
+
+fn header(stamp_ns: i64, frame: &str, seq: u64) -> Header {
+    Header {
+        seq: Some(seq as u32),
+        stamp_ns,
+        frame_id: frame.to_string(),
+    }
+}
+
+fn q4(q: [f64; 4]) -> Quaternion {
+    Quaternion {
+        x: q[0],
+        y: q[1],
+        z: q[2],
+        w: q[3],
+    }
+}
+
+fn odom_msg(e: &OdomEstimate, stamp: i64, seq: u64) -> Odometry {
+    let mut m = Odometry {
+        header: header(stamp, "odom", seq),
+        child_frame_id: "base_link".into(),
+        pose: Pose {
+            position: Vector3 {
+                x: e.x,
+                y: e.y,
+                z: e.z,
+            },
+            orientation: q4(quat_rpy(0.0, 0.0, e.yaw)),
+        },
+        twist: Twist {
+            linear: Vector3 {
+                x: e.v,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: e.w,
+            },
+        },
+        ..Default::default()
+    };
+    m.pose_covariance[0] = e.pose_var[0];
+    m.pose_covariance[7] = e.pose_var[1];
+    m.pose_covariance[14] = 1e6;
+    m.pose_covariance[21] = 1e6;
+    m.pose_covariance[28] = 1e6;
+    m.pose_covariance[35] = e.pose_var[2];
+    m.twist_covariance[0] = e.twist_var[0];
+    m.twist_covariance[7] = 1e-4;
+    m.twist_covariance[14] = 1e6;
+    m.twist_covariance[21] = 1e6;
+    m.twist_covariance[28] = 1e6;
+    m.twist_covariance[35] = e.twist_var[1];
+    m
+}
+
+fn tum_line(ns: i64, x: f64, y: f64, z: f64, q: [f64; 4]) -> String {
+    format!(
+        "{} {x:.6} {y:.6} {z:.6} {:.9} {:.9} {:.9} {:.9}",
+        seconds(ns),
+        q[0],
+        q[1],
+        q[2],
+        q[3]
+    )
+}
+
+/// Local map origin for GPS sentences and GeoJSON (an arbitrary campus).
+pub const ORIGIN_LAT_LON: (f64, f64) = (48.7758, 9.1829);
+
+/// Simulates a drive into `out` (created if missing); `progress` gets simulated seconds done.
+pub fn simulate(
+    opts: &SimOptions,
+    out: &Path,
+    progress: &dyn Fn(f64),
+) -> Result<SimSummary, SimError> {
+    if !(opts.seconds > 0.0 && opts.seconds <= 86_400.0) {
+        return Err(SimError::Options(format!(
+            "--seconds {} is out of range, expected 0 < s ≤ 86400",
+            opts.seconds
+        )));
+    }
+    if opts.bag.is_none() && !opts.mcap && !opts.pcap {
+        return Err(SimError::Options(
+            "nothing to write: choose a bag, MCAP or pcap output".into(),
+        ));
+    }
+    if opts.camera.width % opts.camera.subsample.max(1) != 0
+        || opts.camera.height % opts.camera.subsample.max(1) != 0
+    {
+        return Err(SimError::Options(
+            "camera size must be a multiple of the render subsampling".into(),
+        ));
+    }
+    std::fs::create_dir_all(out).map_err(|e| SimError::io(out, e))?;
+    let world = World::build(opts.world, &opts.route, opts.seed).map_err(SimError::Options)?;
+    let seed = opts.seed;
+    let start = opts.start_ns;
+    let ns = |t: f64| start + (t * 1e9).round() as i64;
+
+    let mut topics = vec![
+        Topic::Jpeg,
+        Topic::Info,
+        Topic::Scan,
+        Topic::Cmd,
+        Topic::Wheel,
+        Topic::Vo,
+        Topic::Gt,
+        Topic::Imu,
+        Topic::Tf,
+        Topic::TfStatic,
+    ];
+    if opts.raw_image_hz > 0.0 {
+        topics.insert(1, Topic::Raw);
+    }
+    let topic_index: BTreeMap<Topic, usize> =
+        topics.iter().enumerate().map(|(i, t)| (*t, i)).collect();
+    let sinks = if opts.bag.is_some() || opts.mcap {
+        Some(LogSinks::open(out, &topics, opts.bag, opts.mcap)?)
+    } else {
+        None
+    };
+    // Bag and MCAP writing overlaps the next second's rendering on a thread of its own.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Msg>>(2);
+    let writer_topics = topic_index.clone();
+    let writer = std::thread::spawn(move || -> Result<Option<LogSinks>, SimError> {
+        let mut sinks = sinks;
+        for batch in rx {
+            if let Some(s) = sinks.as_mut() {
+                for m in batch {
+                    s.write(writer_topics[&m.topic], m.recv_ns, m.stamp_ns, &m.data)?;
+                }
+            }
+        }
+        Ok(sinks)
+    });
+    let mut pcap = if opts.pcap {
+        Some(PcapSink::open(out)?)
+    } else {
+        None
+    };
+    let mut tum_gt = TextSink::open(out, "gt.tum", "")?;
+    let mut tum_wheel = TextSink::open(out, "wheel.tum", "")?;
+    let mut tum_vo = TextSink::open(out, "vo.tum", "")?;
+    let truth_dir = out.join("truth");
+    let (mut truth_lidar, mut truth_cmd) = if opts.truth_seconds > 0.0 {
+        (
+            Some(TextSink::open(
+                &truth_dir,
+                "lidar_points.csv",
+                "packet,laser,ring,device_us,azimuth_deg,range_m\n",
+            )?),
+            Some(TextSink::open(
+                &truth_dir,
+                "cmd_vel.csv",
+                "stamp_ns,recv_ns,linear_x,angular_z\n",
+            )?),
+        )
+    } else {
+        (None, None)
+    };
+
+    // Clocks: GPS-synchronised outdoors; free-running (minutes off, drifting) indoors.
+    let mut clock_rng = Rng::new(seed, "lidar-clock");
+    let gps = opts.world == WorldKind::Campus;
+    let clock = LidarClock {
+        start_ns: start,
+        device_offset_s: if gps {
+            0.0
+        } else {
+            clock_rng.range(-240.0, 240.0)
+        },
+        drift_ppm: if gps {
+            0.0
+        } else {
+            clock_rng.range(-25.0, 25.0)
+        },
+        rate_hz: 10.0,
+        azimuth0_deg: clock_rng.range(0.0, 360.0),
+    };
+
+    let mut driver = Driver::new(world.route.clone(), world.driver.clone(), seed);
+    let s0 = driver.state();
+    let mut wheel = WheelOdometry::new(seed, &s0);
+    let mut vo = VisualOdometry::new(seed, &s0);
+    let mut imu = ImuModel::new(seed, &s0);
+    let mut hist: VecDeque<State> = VecDeque::new();
+    hist.push_back(s0);
+    let mut step_index: u64 = 0;
+    let mut seqs: BTreeMap<Topic, u64> = BTreeMap::new();
+    let mut pending: Vec<Msg> = Vec::new();
+    let mut summary = SimSummary {
+        world: opts.world.name().into(),
+        route: world.route_name.clone(),
+        seed,
+        seconds: opts.seconds,
+        start_ns: start,
+        lidar_device_offset_s: clock.device_offset_s,
+        lidar_drift_ppm: clock.drift_ppm,
+        ..Default::default()
+    };
+    let mut region_counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut gt_count = 0u64;
+    let next_seq = |seqs: &mut BTreeMap<Topic, u64>, t: Topic| {
+        let s = seqs.entry(t).or_default();
+        let v = *s;
+        *s += 1;
+        v
+    };
+    let mut enc = Ros1Encoder::with_capacity(4096);
+    let push = |pending: &mut Vec<Msg>, topic: Topic, stamp_ns: i64, seq: u64, data: Vec<u8>| {
+        pending.push(Msg {
+            recv_ns: stamp_ns + latency_ns(topic, seed, seq),
+            stamp_ns,
+            topic,
+            seq,
+            data,
+        });
+    };
+
+    // Static transforms, latched, at the start.
+    {
+        let tf = |child: &str, x: f64, z: f64, q: [f64; 4]| TransformStamped {
+            header: header(start, "base_link", 0),
+            child_frame_id: child.into(),
+            translation: Vector3 { x, y: 0.0, z },
+            rotation: q4(q),
+        };
+        let r = world.rig;
+        // Optical frame: z forward, x right, y down.
+        let optical = [-0.5, 0.5, -0.5, 0.5];
+        let m = TfMessage {
+            transforms: vec![
+                tf("velodyne", r.lidar_x, r.lidar_z, [0.0, 0.0, 0.0, 1.0]),
+                tf("camera_optical", r.camera_x, r.camera_z, optical),
+                tf("imu_link", 0.0, 0.2, [0.0, 0.0, 0.0, 1.0]),
+            ],
+        };
+        enc.clear();
+        encode_tf(&mut enc, &m);
+        let seq = next_seq(&mut seqs, Topic::TfStatic);
+        push(&mut pending, Topic::TfStatic, start, seq, enc.buf.clone());
+    }
+
+    let cam = opts.camera;
+    let fx = cam.fx();
+    let (pcx, pcy) = cam.principal();
+    let cam_info = CameraInfo {
+        header: header(0, "camera_optical", 0),
+        height: cam.height,
+        width: cam.width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, pcx, 0.0, fx, pcy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, pcx, 0.0, 0.0, fx, pcy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+    };
+
+    let total = opts.seconds;
+    let mut scan_buf: Vec<(i64, Box<[u8; PACKET_LEN]>)> = Vec::new();
+    let mut last_az: Option<f64> = None;
+    let mut next_vo_frame: u64 = 0;
+    let mut packet_index: u64 = 0;
+    let mut frame_index: u64 = 0;
+    let mut batch_start = 0.0f64;
+    while batch_start < total {
+        let batch_end = (batch_start + 1.0).min(total);
+        // 1. Step the driver and the step-rate sensors up to a little past the batch.
+        while driver.state().t < batch_end + 0.05 {
+            driver.step(&world);
+            step_index += 1;
+            let st = driver.state();
+            let off = world.off_road([st.x, st.y]);
+            wheel.step(&st, STEP, off);
+            hist.push_back(st);
+            let stamp = ns(st.t);
+            if st.t >= total + 1e-9 {
+                continue;
+            }
+            summary.distance_m += st.v * STEP;
+            if step_index % 2 == 0 {
+                let r = imu.read(&st);
+                let m = Imu {
+                    header: header(stamp, "imu_link", 0),
+                    orientation: q4(r.q),
+                    orientation_covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-2],
+                    angular_velocity: Vector3 {
+                        x: r.gyro[0],
+                        y: r.gyro[1],
+                        z: r.gyro[2],
+                    },
+                    angular_velocity_covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6],
+                    linear_acceleration: Vector3 {
+                        x: r.accel[0],
+                        y: r.accel[1],
+                        z: r.accel[2],
+                    },
+                    linear_acceleration_covariance: [
+                        4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4,
+                    ],
+                };
+                let seq = next_seq(&mut seqs, Topic::Imu);
+                let mut m = m;
+                m.header.seq = Some(seq as u32);
+                enc.clear();
+                encode_imu(&mut enc, &m);
+                push(&mut pending, Topic::Imu, stamp, seq, enc.buf.clone());
+            }
+            if step_index % 4 == 0 {
+                let e = wheel.estimate();
+                let seq = next_seq(&mut seqs, Topic::Wheel);
+                enc.clear();
+                encode_odometry(&mut enc, &odom_msg(&e, stamp, seq));
+                push(&mut pending, Topic::Wheel, stamp, seq, enc.buf.clone());
+                tum_wheel.line(&tum_line(stamp, e.x, e.y, e.z, quat_rpy(0.0, 0.0, e.yaw)))?;
+                let tf = TfMessage {
+                    transforms: vec![TransformStamped {
+                        header: header(stamp, "odom", 0),
+                        child_frame_id: "base_link".into(),
+                        translation: Vector3 {
+                            x: e.x,
+                            y: e.y,
+                            z: 0.0,
+                        },
+                        rotation: q4(quat_rpy(0.0, 0.0, e.yaw)),
+                    }],
+                };
+                let seq = next_seq(&mut seqs, Topic::Tf);
+                enc.clear();
+                encode_tf(&mut enc, &tf);
+                push(&mut pending, Topic::Tf, stamp, seq, enc.buf.clone());
+            }
+            if step_index % 10 == 0 {
+                let tw = Twist {
+                    linear: Vector3 {
+                        x: st.cmd_v,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: st.cmd_w,
+                    },
+                };
+                let seq = next_seq(&mut seqs, Topic::Cmd);
+                enc.clear();
+                encode_twist(&mut enc, &tw);
+                push(&mut pending, Topic::Cmd, stamp, seq, enc.buf.clone());
+                let class = if st.cmd_w > 0.1 {
+                    "left"
+                } else if st.cmd_w < -0.1 {
+                    "right"
+                } else {
+                    "straight"
+                };
+                *summary.steering_balance.entry(class.into()).or_default() += 1;
+                if let Some(t) = truth_cmd.as_mut() {
+                    t.line(&format!(
+                        "{stamp},{},{:?},{:?}",
+                        stamp + latency_ns(Topic::Cmd, seed, seq),
+                        st.cmd_v,
+                        st.cmd_w
+                    ))?;
+                }
+            }
+            if step_index % 20 == 0 {
+                let q = quat_rpy(st.roll, st.pitch, st.yaw);
+                let seq = next_seq(&mut seqs, Topic::Gt);
+                let m = PoseStamped {
+                    header: header(stamp, "map", seq),
+                    pose: Pose {
+                        position: Vector3 {
+                            x: st.x,
+                            y: st.y,
+                            z: st.z,
+                        },
+                        orientation: q4(q),
+                    },
+                };
+                enc.clear();
+                encode_pose_stamped(&mut enc, &m);
+                push(&mut pending, Topic::Gt, stamp, seq, enc.buf.clone());
+                tum_gt.line(&tum_line(stamp, st.x, st.y, st.z, q))?;
+                gt_count += 1;
+                let class = world
+                    .region_at([st.x, st.y])
+                    .map(|i| world.regions[i].class.clone())
+                    .unwrap_or_else(|| "none".into());
+                *region_counts.entry(class).or_default() += 1;
+            }
+            // Visual odometry at 15 Hz (exact frame times between steps).
+            while (next_vo_frame as f64) / 15.0 <= st.t {
+                let tv = next_vo_frame as f64 / 15.0;
+                let n = hist.len();
+                let sv = if n >= 2 {
+                    lerp(&hist[n - 2], &hist[n - 1], tv)
+                } else {
+                    st
+                };
+                vo.frame(&sv, world.vo_noise_factor([sv.x, sv.y], sv.yaw));
+                let e = vo.estimate();
+                let stamp = ns(tv);
+                let seq = next_seq(&mut seqs, Topic::Vo);
+                enc.clear();
+                encode_odometry(&mut enc, &odom_msg(&e, stamp, seq));
+                push(&mut pending, Topic::Vo, stamp, seq, enc.buf.clone());
+                tum_vo.line(&tum_line(stamp, e.x, e.y, e.z, quat_rpy(0.0, 0.0, e.yaw)))?;
+                next_vo_frame += 1;
+            }
+        }
+
+        // Pose lookup over the recorded states (uniform STEP spacing).
+        let h0 = hist[0].t;
+        let hist_v: Vec<State> = hist.iter().copied().collect();
+        let state_at = |t: f64| -> State {
+            let f = ((t - h0) / STEP).max(0.0);
+            let i = (f.floor() as usize).min(hist_v.len() - 2);
+            lerp(&hist_v[i], &hist_v[i + 1], t)
+        };
+        let rig = world.rig;
+        let sensor_pose = |t: f64, fwd: f64, z: f64| {
+            let s = state_at(t);
+            (
+                [s.x + fwd * s.yaw.cos(), s.y + fwd * s.yaw.sin(), z],
+                s.yaw,
+                s.roll,
+                s.pitch,
+            )
+        };
+
+        // 2. Camera frames and LiDAR packets of this batch, in parallel.
+        let first_frame = frame_index;
+        let mut last_frame = first_frame;
+        while (last_frame as f64) / 30.0 < batch_end {
+            last_frame += 1;
+        }
+        let first_packet = packet_index;
+        let mut last_packet = first_packet;
+        while (last_packet as f64) * PACKET_NS * 1e-9 < batch_end {
+            last_packet += 1;
+        }
+        let world_ref = &world;
+        let people_at = |t: f64| {
+            let mut v = Vec::new();
+            world_ref.people_at(t, &mut v);
+            v
+        };
+        let (frames, packets) = rayon::join(
+            || {
+                (first_frame..last_frame)
+                    .into_par_iter()
+                    .map_init(Vec::new, |rgb, k| {
+                        let t = k as f64 / 30.0;
+                        let (p, yaw, _, _) = sensor_pose(t, rig.camera_x, rig.camera_z);
+                        let pose = CameraPose {
+                            x: p[0],
+                            y: p[1],
+                            z: p[2],
+                            yaw,
+                            t,
+                            frame: k,
+                        };
+                        render(world_ref, &cam, &pose, &people_at(t), seed, rgb);
+                        let mut jpeg = Vec::with_capacity(64 * 1024);
+                        encode_jpeg(rgb, cam.width, cam.height, cam.quality, &mut jpeg).map(|_| {
+                            let raw = (opts.raw_image_hz > 0.0).then(|| rgb.clone());
+                            (k, jpeg, raw)
+                        })
+                    })
+                    .collect::<Result<Vec<_>, String>>()
+            },
+            || {
+                (first_packet..last_packet)
+                    .into_par_iter()
+                    .map(|k| {
+                        let t0 = k as f64 * PACKET_NS * 1e-9;
+                        let mut buf = Box::new([0u8; PACKET_LEN]);
+                        let want_truth = t0 < opts.truth_seconds;
+                        let mut truth = Vec::new();
+                        let pose = |t: f64| sensor_pose(t, rig.lidar_x, rig.lidar_z);
+                        data_packet(
+                            world_ref,
+                            &clock,
+                            k,
+                            t0,
+                            &pose,
+                            &people_at(t0),
+                            seed,
+                            &mut buf,
+                            want_truth.then_some(&mut truth),
+                        );
+                        (k, t0, buf, truth)
+                    })
+                    .collect::<Vec<_>>()
+            },
+        );
+        let frames = frames.map_err(SimError::Encode)?;
+        frame_index = last_frame;
+        packet_index = last_packet;
+
+        // 3. Messages from the frames.
+        for (k, jpeg, raw) in frames {
+            let t = k as f64 / 30.0;
+            if t >= total {
+                continue;
+            }
+            let stamp = ns(t);
+            let seq = next_seq(&mut seqs, Topic::Jpeg);
+            enc.clear();
+            encode_compressed_image(
+                &mut enc,
+                &CompressedImage {
+                    header: header(stamp, "camera_optical", seq),
+                    format: "rgb8; jpeg compressed bgr8".into(),
+                    data: &jpeg,
+                },
+            );
+            push(&mut pending, Topic::Jpeg, stamp, seq, enc.buf.clone());
+            let seq = next_seq(&mut seqs, Topic::Info);
+            let mut info = cam_info.clone();
+            info.header = header(stamp, "camera_optical", seq);
+            enc.clear();
+            encode_camera_info(&mut enc, &info);
+            push(&mut pending, Topic::Info, stamp, seq, enc.buf.clone());
+            if let Some(rgb) = raw {
+                let every = (30.0 / opts.raw_image_hz).round().max(1.0) as u64;
+                if k % every == 0 {
+                    let seq = next_seq(&mut seqs, Topic::Raw);
+                    let mut e = Ros1Encoder::with_capacity(rgb.len() + 128);
+                    encode_image(
+                        &mut e,
+                        &Image {
+                            header: header(stamp, "camera_optical", seq),
+                            height: cam.height,
+                            width: cam.width,
+                            encoding: "rgb8".into(),
+                            is_bigendian: 0,
+                            step: cam.width * 3,
+                            data: &rgb,
+                        },
+                    );
+                    push(&mut pending, Topic::Raw, stamp, seq, e.buf);
+                }
+            }
+        }
+
+        // 4. LiDAR: pcap records, scans cut at 180° (behind the vehicle), truth.
+        let mut pos_due = (batch_start.ceil() as i64).max(0);
+        for (k, t0, buf, truth) in packets {
+            if t0 >= total {
+                continue;
+            }
+            // Position packets at the half second, in time order with the data packets.
+            while (pos_due as f64) + 0.5 <= t0 && (pos_due as f64) + 0.5 < batch_end {
+                let tp = pos_due as f64 + 0.5;
+                let s = state_at(tp);
+                let (lat0, lon0) = ORIGIN_LAT_LON;
+                let lat = lat0 + s.y / 111_320.0;
+                let lon = lon0 + s.x / (111_320.0 * lat0.to_radians().cos());
+                let p = position_packet(&clock, tp, gps, ns(tp), lat, lon);
+                if let Some(pc) = pcap.as_mut() {
+                    pc.write(ns(tp) + 150_000, 8308, &p)?;
+                }
+                summary.position_packets += 1;
+                pos_due += 1;
+            }
+            let host_ns = ns(t0 + PACKET_NS * 1e-9) + 100_000;
+            if let Some(pc) = pcap.as_mut() {
+                pc.write(host_ns, 2368, &buf[..])?;
+            }
+            summary.lidar_packets += 1;
+            if let Some(tl) = truth_lidar.as_mut() {
+                for p in &truth {
+                    write_truth(tl, p)?;
+                }
+            }
+            let az_last = u16::from_le_bytes([buf[1100 + 2], buf[1100 + 3]]) as f64 / 100.0;
+            scan_buf.push((host_ns, buf));
+            let cut = 180.0;
+            let crossed = last_az.is_some_and(|prev| {
+                let to_cut = (cut - prev).rem_euclid(360.0);
+                let step = (az_last - prev).rem_euclid(360.0);
+                to_cut > 0.0 && to_cut <= step
+            });
+            last_az = Some(az_last);
+            if crossed {
+                flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed)?;
+            }
+            let _ = k;
+        }
+        if batch_end >= total && !scan_buf.is_empty() {
+            flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed)?;
+        }
+
+        // 5. Write everything received before the batch end, in receive order.
+        let last = batch_end >= total;
+        pending.sort_by(|a, b| (a.recv_ns, a.topic, a.seq).cmp(&(b.recv_ns, b.topic, b.seq)));
+        let cutoff = ns(batch_end);
+        let keep_from = if last {
+            pending.len()
+        } else {
+            pending.partition_point(|m| m.recv_ns < cutoff)
+        };
+        let batch: Vec<Msg> = pending.drain(..keep_from).collect();
+        for m in &batch {
+            *summary
+                .messages
+                .entry(m.topic.name().to_string())
+                .or_default() += 1;
+        }
+        if tx.send(batch).is_err() {
+            // The writer stopped on an error; join it below to report it.
+            break;
+        }
+        // Keep a little history for interpolation at the next batch's start.
+        while hist.len() > 2 && hist[1].t < batch_end - 0.1 {
+            hist.pop_front();
+        }
+        batch_start = batch_end;
+        progress(batch_end);
+    }
+    summary.laps = driver.laps;
+    for (k, v) in region_counts {
+        if world.kind == WorldKind::Campus {
+            summary
+                .region_share
+                .insert(k, v as f64 / gt_count.max(1) as f64);
+        }
+    }
+    drop(tx);
+    let sinks = writer
+        .join()
+        .map_err(|_| SimError::Encode("the log writer thread panicked".into()))??;
+    let mut files = Vec::new();
+    if let Some(s) = sinks {
+        files.extend(s.finish()?);
+    }
+    if let Some(p) = pcap {
+        files.push(p.finish()?);
+    }
+    files.push(tum_gt.finish()?);
+    files.push(tum_wheel.finish()?);
+    files.push(tum_vo.finish()?);
+    if let Some(t) = truth_lidar {
+        files.push(t.finish()?);
+    }
+    if let Some(t) = truth_cmd {
+        files.push(t.finish()?);
+    }
+    if world.kind == WorldKind::Campus {
+        files.push(write_geojson(out, &world)?);
+    }
+    summary.files = files
+        .iter()
+        .map(|p| {
+            p.strip_prefix(out)
+                .unwrap_or(p)
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    Ok(summary)
+}
+
+fn write_truth(t: &mut TextSink, p: &TruthPoint) -> Result<(), SimError> {
+    t.line(&format!(
+        "{},{},{},{:.4},{:.6},{:.6}",
+        p.packet,
+        p.laser,
+        ring_of(p.laser as usize),
+        p.device_us,
+        p.azimuth_deg,
+        p.range_m
+    ))
+}
+
+fn flush_scan(
+    scan_buf: &mut Vec<(i64, Box<[u8; PACKET_LEN]>)>,
+    seqs: &mut BTreeMap<Topic, u64>,
+    pending: &mut Vec<Msg>,
+    seed: u64,
+) -> Result<(), SimError> {
+    let stamp = scan_buf.last().map(|p| p.0).unwrap_or(0);
+    let s = seqs.entry(Topic::Scan).or_default();
+    let seq = *s;
+    *s += 1;
+    let scan = VelodyneScan {
+        header: header(stamp, "velodyne", seq),
+        packets: scan_buf
+            .iter()
+            .map(|(t, d)| VelodynePacket {
+                stamp_ns: *t,
+                data: &d[..],
+            })
+            .collect(),
+    };
+    let mut e = Ros1Encoder::with_capacity(scan_buf.len() * 1214 + 64);
+    encode_velodyne_scan(&mut e, &scan);
+    pending.push(Msg {
+        recv_ns: stamp + latency_ns(Topic::Scan, seed, seq),
+        stamp_ns: stamp,
+        topic: Topic::Scan,
+        seq,
+        data: e.buf,
+    });
+    scan_buf.clear();
+    Ok(())
+}
+
+fn write_geojson(out: &Path, world: &World) -> Result<PathBuf, SimError> {
+    let mut features = Vec::new();
+    for r in &world.regions {
+        let mut ring: Vec<[f64; 2]> = r.polygon.clone();
+        ring.push(r.polygon[0]);
+        features.push(serde_json::json!({
+            "type": "Feature",
+            "properties": {"class": r.class},
+            "geometry": {"type": "Polygon", "coordinates": [ring]},
+        }));
+    }
+    let mut line: Vec<[f64; 2]> = world.route.points().to_vec();
+    line.push(world.route.points()[0]);
+    features.push(serde_json::json!({
+        "type": "Feature",
+        "properties": {"route": world.route_name},
+        "geometry": {"type": "LineString", "coordinates": line},
+    }));
+    let doc = serde_json::json!({
+        "type": "FeatureCollection",
+        "ugvdata:frame": "map",
+        "ugvdata:units": "m",
+        "ugvdata:note": "coordinates are x, y in the drive's map frame (the frame of /gt/pose and gt.tum), not WGS84",
+        "features": features,
+    });
+    let mut t = TextSink::open(out, "regions.geojson", "")?;
+    t.line(&serde_json::to_string_pretty(&doc).expect("JSON of plain values"))?;
+    t.finish()
+}

@@ -1,0 +1,5 @@
+//! Sensor models: camera, VLP-16, odometry, IMU.
+
+pub mod camera;
+pub mod odometry;
+pub mod vlp16;
