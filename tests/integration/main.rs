@@ -7,4 +7,5 @@ mod lidar;
 mod peer_written;
 mod python_readers;
 mod schemas;
+mod simulate;
 mod util;

@@ -136,3 +136,40 @@ fn a_wrong_manifest_is_rejected() {
     m["streams"]["imu"]["count"] = serde_json::json!("many");
     assert!(!v.is_valid(&m));
 }
+
+#[test]
+fn simulate_and_demo_reports_validate() {
+    let d = tempdir();
+    let sim = d.path().join("sim");
+    let (code, doc) = run_json(&[
+        "simulate",
+        "--world",
+        "campus",
+        "--seconds",
+        "2",
+        "--out",
+        sim.to_str().unwrap(),
+        "--lidar-pcap",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{doc}");
+    let v = validator("simulate-summary.schema.json");
+    assert_valid(&v, &doc, "simulate --json");
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sim.join("simulate.json")).unwrap()).unwrap();
+    assert_valid(&v, &file, "simulate.json");
+    let mut bad = file.clone();
+    bad["options"]["world"] = serde_json::json!("moon");
+    assert!(!v.is_valid(&bad));
+    let demo = d.path().join("demo");
+    let (code, doc) = run_json(&[
+        "demo",
+        "--out",
+        demo.to_str().unwrap(),
+        "--seconds",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{doc}");
+    assert_valid(&validator("demo.schema.json"), &doc, "demo --json");
+}

@@ -1,0 +1,325 @@
+//! `ugvdata simulate` and `ugvdata demo`: deterministic drives that other tools read (Python
+//! rosbags, mcap + mcap-ros1-support, velodyne_decoder) with the simulated values, and that
+//! `info` and `ingest` read like any recorded log.
+
+use std::path::Path;
+use std::process::Command;
+
+use crate::util::*;
+
+fn simulate(out: &Path, extra: &[&str], threads: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_ugvdata"))
+        .env("RAYON_NUM_THREADS", threads)
+        .args(["simulate", "--out", out.to_str().unwrap()])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("simulate.json")).unwrap()).unwrap()
+}
+
+const SHORT: &[&str] = &[
+    "--seconds",
+    "3",
+    "--seed",
+    "11",
+    "--format",
+    "both",
+    "--lidar-pcap",
+    "--truth-seconds",
+    "1",
+];
+
+#[test]
+fn same_options_give_byte_identical_files_on_any_thread_count() {
+    let d = tempdir();
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    simulate(&a, SHORT, "1");
+    simulate(&b, SHORT, "2");
+    let (ta, tb) = (tree(&a), tree(&b));
+    assert_eq!(ta.len(), tb.len());
+    for ((na, ba), (nb, bb)) in ta.iter().zip(&tb) {
+        assert_eq!(na, nb);
+        if na == "simulate.json" {
+            // Only the output path differs.
+            let (mut ja, mut jb) = (summary(&a), summary(&b));
+            ja["out"] = serde_json::Value::Null;
+            jb["out"] = serde_json::Value::Null;
+            assert_eq!(ja, jb);
+        } else {
+            assert!(ba == bb, "{na} differs between 1 and 2 threads");
+        }
+    }
+    // A different seed is a different drive.
+    let c = d.path().join("c");
+    let mut other: Vec<&str> = SHORT.to_vec();
+    other[3] = "12";
+    simulate(&c, &other, "2");
+    assert_ne!(
+        std::fs::read(a.join("drive.bag")).unwrap(),
+        std::fs::read(c.join("drive.bag")).unwrap()
+    );
+}
+
+#[test]
+fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
+    let d = tempdir();
+    let sim = d.path().join("sim");
+    simulate(
+        &sim,
+        &[
+            "--world",
+            "campus",
+            "--route",
+            "unseen",
+            "--seconds",
+            "4",
+            "--format",
+            "both",
+            "--lidar-pcap",
+        ],
+        "2",
+    );
+    let s = summary(&sim);
+    assert_eq!(s["messages"]["/camera/image_raw/compressed"], 120);
+    assert_eq!(s["messages"]["/gt/pose"], 40);
+    assert_eq!(s["messages"]["/wheel/odom"], 200);
+    assert_eq!(s["messages"]["/imu"], 400);
+    assert_eq!(s["messages"]["/teleop/cmd_vel"], 80);
+    // 754 packets a second, 1 position packet a second.
+    let packets = s["lidar_packets"].as_u64().unwrap();
+    assert!((3012..=3020).contains(&packets), "{packets}");
+    assert_eq!(s["position_packets"], 4);
+    for f in ["drive.bag", "drive.mcap"] {
+        let (code, info) = run_json(&["info", sim.join(f).to_str().unwrap(), "--json", "--scan"]);
+        assert_eq!(code, 0, "{f}: {info}");
+        for t in info["topics"].as_array().unwrap() {
+            let topic = t["topic"].as_str().unwrap();
+            assert_eq!(t["count"], s["messages"][topic], "{f} {topic}");
+        }
+    }
+    let (code, info) = run_json(&[
+        "info",
+        sim.join("velodyne.pcap").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0);
+    let data = info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/velodyne/data")
+        .unwrap()
+        .clone();
+    assert_eq!(data["count"].as_u64().unwrap(), packets);
+
+    let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-environment.toml");
+    let drive = d.path().join("drive");
+    let (code, j) = run_json(&[
+        "ingest",
+        sim.join("drive.mcap").to_str().unwrap(),
+        "--pipeline",
+        pipeline.to_str().unwrap(),
+        "--out",
+        drive.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{j}");
+    let streams = j["streams"].as_array().unwrap();
+    let role = |r: &str| {
+        streams
+            .iter()
+            .find(|s| s["role"] == r)
+            .unwrap_or_else(|| panic!("no {r} stream in {j}"))
+    };
+    assert_eq!(role("camera")["count"], 120);
+    assert_eq!(role("ground_truth")["count"], 40);
+    assert_eq!(role("visual_odom")["count"], 60);
+    assert_eq!(role("wheel_odom")["count"], 200);
+    assert!(streams.iter().all(|s| s["decode_errors"] == 0), "{j}");
+    // The unseen route starts in the industrial area (x = −40 m).
+    assert_eq!(
+        s["region_share"]["industrial"], 1.0,
+        "{}",
+        s["region_share"]
+    );
+    let g: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sim.join("regions.geojson")).unwrap()).unwrap();
+    let classes: Vec<&str> = g["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f["properties"]["class"].as_str())
+        .collect();
+    assert_eq!(classes, ["industrial", "parking_lot", "off_road"]);
+}
+
+#[test]
+fn peer_tools_read_the_simulated_values() {
+    let Some(py) = std::env::var_os("UGVDATA_PYTHON") else {
+        eprintln!("note: UGVDATA_PYTHON is not set; rosbags/mcap/velodyne_decoder checks of simulated drives are skipped");
+        return;
+    };
+    let ok = Command::new(&py)
+        .args(["-c", "import rosbags, mcap, mcap_ros1, velodyne_decoder"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "UGVDATA_PYTHON={py:?} lacks rosbags/mcap/mcap-ros1-support/velodyne-decoder (tests/python/requirements.txt)");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_simulated.py");
+    let d = tempdir();
+    for (name, args) in [
+        (
+            "corridor",
+            &[
+                "--world",
+                "corridor",
+                "--seconds",
+                "3",
+                "--seed",
+                "4",
+                "--bag-compression",
+                "lz4",
+            ][..],
+        ),
+        (
+            "campus",
+            &[
+                "--world",
+                "campus",
+                "--route",
+                "unseen",
+                "--seconds",
+                "3",
+                "--seed",
+                "5",
+                "--bag-compression",
+                "bz2",
+            ][..],
+        ),
+    ] {
+        let sim = d.path().join(name);
+        let mut a: Vec<&str> = args.to_vec();
+        a.extend(["--format", "both", "--lidar-pcap", "--truth-seconds", "1.5"]);
+        simulate(&sim, &a, "2");
+        let o = Command::new(&py).arg(&script).arg(&sim).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{name}: {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["bag"]["cmd_vel"], 60, "{name}: {r}");
+        assert_eq!(r["mcap"]["gt_pose"], 30, "{name}: {r}");
+        assert!(
+            r["pcap"]["matched"].as_f64().unwrap() >= 0.99,
+            "{name}: {r}"
+        );
+        assert!(
+            r["pcap"]["max_range_error_m"].as_f64().unwrap() < 0.01,
+            "{name}: {r}"
+        );
+        assert!(
+            r["pcap"]["truth_points"].as_u64().unwrap() > 100_000,
+            "{name}: {r}"
+        );
+    }
+}
+
+#[test]
+fn bad_options_get_clear_errors() {
+    let d = tempdir();
+    let out = d.path().join("x");
+    let (code, _, err) = run_text(&["simulate", "--out", out.to_str().unwrap(), "--seconds", "0"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("--seconds 0"), "{err}");
+    assert!(!out.exists(), "a failed run left {}", out.display());
+    let (code, _, err) = run_text(&[
+        "simulate",
+        "--out",
+        out.to_str().unwrap(),
+        "--world",
+        "campus",
+        "--route",
+        "moon",
+    ]);
+    assert_eq!(code, 1);
+    assert!(err.contains("unknown campus route `moon`"), "{err}");
+    std::fs::create_dir_all(&out).unwrap();
+    let (code, _, err) = run_text(&["simulate", "--out", out.to_str().unwrap(), "--seconds", "1"]);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("already exists") && err.contains("--force"),
+        "{err}"
+    );
+    let (code, _, _) = run_text(&[
+        "simulate",
+        "--out",
+        out.to_str().unwrap(),
+        "--world",
+        "mars",
+    ]);
+    assert_eq!(code, 2);
+}
+
+#[test]
+fn demo_runs_the_pipeline_and_says_where_outputs_are() {
+    let d = tempdir();
+    let out = d.path().join("demo");
+    let (code, j) = run_json(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "3",
+        "--seconds",
+        "3",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{j}");
+    assert_eq!(j["seed"], 3);
+    let steps: Vec<(String, String)> = j["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["stage"].as_str().unwrap().to_string(),
+                s["drive"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let want = [
+        ("simulate", "corridor"),
+        ("ingest", "corridor"),
+        ("lidar", "corridor"),
+        ("simulate", "campus"),
+        ("ingest", "campus"),
+    ];
+    assert_eq!(steps, want.map(|(a, b)| (a.to_string(), b.to_string())));
+    for s in j["steps"].as_array().unwrap() {
+        assert!(Path::new(s["output"].as_str().unwrap()).exists(), "{s}");
+    }
+    assert!(out.join("drives/corridor/drive.json").exists());
+    assert!(out.join("lidar/corridor/scans.json").exists());
+    // A second run replaces the first; a foreign directory is refused.
+    let (code, _) = run_json(&[
+        "demo",
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--seconds",
+        "2",
+        "--json",
+    ]);
+    assert_eq!(code, 0);
+    let foreign = d.path().join("mine");
+    std::fs::create_dir_all(&foreign).unwrap();
+    let (code, _, err) = run_text(&["demo", "--out", foreign.to_str().unwrap(), "--seconds", "2"]);
+    assert_eq!(code, 1);
+    assert!(err.contains("not an earlier demo output"), "{err}");
+}
