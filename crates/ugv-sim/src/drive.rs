@@ -763,7 +763,7 @@ pub fn simulate(
 
         // 5. Write everything received before the batch end, in receive order.
         let last = batch_end >= total;
-        pending.sort_by(|a, b| (a.recv_ns, a.topic, a.seq).cmp(&(b.recv_ns, b.topic, b.seq)));
+        pending.sort_by_key(|m| (m.recv_ns, m.topic, m.seq));
         let cutoff = ns(batch_end);
         let keep_from = if last {
             pending.len()

@@ -260,6 +260,7 @@ impl Scene {
     /// Casts a horizontal ray from `o` along unit `d` up to `max_t`, appending hits nearest
     /// first to `hits` (cleared first). Stops after a hit for which `blocks(hit)` is true or
     /// after `max_hits`. `dynamic` objects (people) are tested by brute force.
+    #[allow(clippy::too_many_arguments)]
     pub fn cast(
         &self,
         o: [f64; 2],

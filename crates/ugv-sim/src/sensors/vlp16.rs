@@ -133,8 +133,8 @@ pub fn data_packet(
             );
             // Tilt of the sensor seen along this azimuth (small-angle): pitch forward, roll sideways.
             let tilt = -pitch * az.cos() + roll * az.sin();
-            for j in 0..16 {
-                let el = ELEVATIONS[j].to_radians();
+            for (j, el_deg) in ELEVATIONS.iter().enumerate() {
+                let el = el_deg.to_radians();
                 let el_world = el + tilt;
                 let tan_e = el_world.tan();
                 let cos_e = el_world.cos();
@@ -167,7 +167,7 @@ pub fn data_packet(
                 let hsh = hash3(seed, index, (b * 32 + s * 16 + j) as u64, 77);
                 let dropout = unit(hsh) < 0.002;
                 let mut units = 0u16;
-                if !dropout && range >= MIN_RANGE && range <= MAX_RANGE {
+                if !dropout && (MIN_RANGE..=MAX_RANGE).contains(&range) {
                     // ±3 mm uniform noise, then 2 mm units: within 4 mm of the ray-cast truth.
                     let noisy = range + (unit(hsh >> 8) - 0.5) * 0.006;
                     units = (noisy / 0.002).round().clamp(1.0, 65535.0) as u16;
