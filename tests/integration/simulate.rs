@@ -323,3 +323,34 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
     assert_eq!(code, 1);
     assert!(err.contains("not an earlier demo output"), "{err}");
 }
+
+#[test]
+fn raw_frames_on_request() {
+    let d = tempdir();
+    let sim = d.path().join("raw");
+    simulate(
+        &sim,
+        &["--seconds", "1", "--raw-images", "5", "--format", "mcap"],
+        "2",
+    );
+    let s = summary(&sim);
+    assert_eq!(s["messages"]["/camera/image_raw"], 5);
+    assert_eq!(s["messages"]["/camera/image_raw/compressed"], 30);
+    assert!(!sim.join("drive.bag").exists());
+    let (code, info) = run_json(&[
+        "info",
+        sim.join("drive.mcap").to_str().unwrap(),
+        "--json",
+        "--scan",
+    ]);
+    assert_eq!(code, 0);
+    let raw = info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/camera/image_raw")
+        .unwrap()
+        .clone();
+    assert_eq!(raw["type"], "sensor_msgs/Image");
+    assert_eq!(raw["count"], 5);
+}

@@ -264,21 +264,11 @@ pub fn simulate(
     let start = opts.start_ns;
     let ns = |t: f64| start + (t * 1e9).round() as i64;
 
-    let mut topics = vec![
-        Topic::Jpeg,
-        Topic::Info,
-        Topic::Scan,
-        Topic::Cmd,
-        Topic::Wheel,
-        Topic::Vo,
-        Topic::Gt,
-        Topic::Imu,
-        Topic::Tf,
-        Topic::TfStatic,
-    ];
-    if opts.raw_image_hz > 0.0 {
-        topics.insert(1, Topic::Raw);
-    }
+    // Raw frames only when asked for: they are 30x the JPEG bytes.
+    let topics: Vec<Topic> = Topic::ALL
+        .into_iter()
+        .filter(|t| *t != Topic::Raw || opts.raw_image_hz > 0.0)
+        .collect();
     let topic_index: BTreeMap<Topic, usize> =
         topics.iter().enumerate().map(|(i, t)| (*t, i)).collect();
     let sinks = if opts.bag.is_some() || opts.mcap {
