@@ -285,7 +285,7 @@ impl Scene {
         dyn_hits[..ndyn].sort_by(|a, b| a.unwrap().t.total_cmp(&b.unwrap().t));
         let mut next_dyn = 0;
 
-        // Amanatides–Woo traversal; the origin is inside the grid (worlds are built so).
+        // Amanatides–Woo traversal; an origin outside the grid steps through empty cells.
         let (mut ix, mut iy) = self.cell_of(o);
         let step_x: i64 = if d[0] >= 0.0 { 1 } else { -1 };
         let step_y: i64 = if d[1] >= 0.0 { 1 } else { -1 };
@@ -341,8 +341,12 @@ impl Scene {
                         }
                     }
                 }
-            } else if t_enter > 0.0 {
-                // Left the grid: only dynamic objects remain.
+            } else if (ix < 0 && step_x < 0)
+                || (ix >= self.nx as i64 && step_x > 0)
+                || (iy < 0 && step_y < 0)
+                || (iy >= self.ny as i64 && step_y > 0)
+            {
+                // Outside the grid and moving away from it: only dynamic objects remain.
                 break;
             }
             // Dynamic hits inside this cell's span merge in order.
