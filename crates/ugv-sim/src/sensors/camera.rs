@@ -79,7 +79,8 @@ trait Fm {
 impl Fm for f64 {
     #[inline(always)]
     fn fm(self, p: f64) -> f64 {
-        let q = self / p;
+        // `1.0 / p` folds to a constant for the literal periods used here: no division.
+        let q = self * (1.0 / p);
         (q - ffloor(q)) * p
     }
 }
@@ -250,7 +251,8 @@ fn ground(world: &World, p: [f64; 2], seed: u64) -> Rgb {
             }
         }
         WorldKind::Campus => {
-            if world.off_road_fast(p) {
+            let region = world.region_fast(p);
+            if region.is_some() && region == world.off_road_class() {
                 let n = noise(seed, (p[0] * 8.0) as i64, (p[1] * 8.0) as i64);
                 let m = noise(seed ^ 1, (p[0] * 1.5) as i64, (p[1] * 1.5) as i64);
                 if m < 0.3 {
@@ -261,9 +263,8 @@ fn ground(world: &World, p: [f64; 2], seed: u64) -> Rgb {
             } else {
                 let n = noise(seed, (p[0] * 20.0) as i64, (p[1] * 20.0) as i64) * 25.0;
                 // Parking bay lines in the lot.
-                let line = world
-                    .region_fast(p)
-                    .is_some_and(|i| world.regions[i].class == "parking_lot")
+                let line = region.is_some()
+                    && region == world.parking_class()
                     && p[0].fm(2.8) < 0.12
                     && (p[1].abs() > 15.0 && p[1].abs() < 30.0);
                 if line {

@@ -118,6 +118,7 @@ pub(crate) struct RegionRaster {
     ny: usize,
     cells: Vec<u8>,
     off_road: Option<usize>,
+    parking: Option<usize>,
 }
 
 impl RegionRaster {
@@ -157,6 +158,7 @@ impl RegionRaster {
             ny,
             cells,
             off_road: regions.iter().position(|r| r.class == "off_road"),
+            parking: regions.iter().position(|r| r.class == "parking_lot"),
         }
     }
 
@@ -217,6 +219,18 @@ impl World {
     #[inline]
     pub fn region_fast(&self, p: [f64; 2]) -> Option<usize> {
         self.raster.get(p)
+    }
+
+    /// Index of the `off_road` region, if the world has one.
+    #[inline]
+    pub fn off_road_class(&self) -> Option<usize> {
+        self.raster.off_road
+    }
+
+    /// Index of the `parking_lot` region, if the world has one.
+    #[inline]
+    pub fn parking_class(&self) -> Option<usize> {
+        self.raster.parking
     }
 
     /// Whether a point is off-road, from the raster.
