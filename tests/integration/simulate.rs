@@ -354,3 +354,45 @@ fn raw_frames_on_request() {
     assert_eq!(raw["type"], "sensor_msgs/Image");
     assert_eq!(raw["count"], 5);
 }
+
+#[test]
+fn lidar_stage_recovers_the_simulated_clock_offset_and_scans() {
+    let d = tempdir();
+    let sim = d.path().join("sim");
+    simulate(
+        &sim,
+        &["--seconds", "3", "--seed", "21", "--lidar-pcap"],
+        "2",
+    );
+    let s = summary(&sim);
+    let offset_s = s["lidar_device_offset_s"].as_f64().unwrap();
+    assert!(
+        offset_s.abs() > 1.0,
+        "the corridor LiDAR clock is free-running: {offset_s}"
+    );
+    let (code, j) = run_json(&[
+        "lidar",
+        sim.join("velodyne.pcap").to_str().unwrap(),
+        "--out",
+        d.path().join("scans").to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{j}");
+    // Host − device: the packet is captured ~1.4 ms after its first firing.
+    let host_minus_device_ms = j["clock"]["mean_offset_ns"].as_f64().unwrap() * 1e-6;
+    let want_ms = -offset_s * 1e3;
+    assert!(
+        (host_minus_device_ms - want_ms - 1.43).abs() < 0.2,
+        "{host_minus_device_ms} ms vs {want_ms} ms"
+    );
+    let scans = j["scans"].as_array().unwrap();
+    // 10 Hz, cut behind the vehicle: 30 sweeps in 3 s, the first and last partial.
+    assert!((30..=31).contains(&scans.len()), "{}", scans.len());
+    let complete = scans.iter().filter(|s| s["complete"] == true).count();
+    assert!(complete >= 28, "{complete} complete scans");
+    for s in &scans[1..scans.len() - 1] {
+        let p = s["packets"].as_u64().unwrap();
+        // 75.4 packets a sweep; with block-level cuts the straddling packet counts in both.
+        assert!((75..=77).contains(&p), "{s}");
+    }
+}
