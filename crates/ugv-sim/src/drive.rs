@@ -648,7 +648,7 @@ pub fn simulate(
                             &mut buf,
                             want_truth.then_some(&mut truth),
                         );
-                        (k, t0, buf, truth)
+                        (t0, buf, truth)
                     })
                     .collect::<Vec<_>>()
             },
@@ -705,7 +705,7 @@ pub fn simulate(
 
         // 4. LiDAR: pcap records, scans cut at 180° (behind the vehicle), truth.
         let mut pos_due = (batch_start.ceil() as i64).max(0);
-        for (k, t0, buf, truth) in packets {
+        for (t0, buf, truth) in packets {
             if t0 >= total {
                 continue;
             }
@@ -743,12 +743,11 @@ pub fn simulate(
             });
             last_az = Some(az_last);
             if crossed {
-                flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed)?;
+                flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed);
             }
-            let _ = k;
         }
         if batch_end >= total && !scan_buf.is_empty() {
-            flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed)?;
+            flush_scan(&mut scan_buf, &mut seqs, &mut pending, seed);
         }
 
         // 5. Write everything received before the batch end, in receive order.
@@ -838,7 +837,7 @@ fn flush_scan(
     seqs: &mut BTreeMap<Topic, u64>,
     pending: &mut Vec<Msg>,
     seed: u64,
-) -> Result<(), SimError> {
+) {
     let stamp = scan_buf.last().map(|p| p.0).unwrap_or(0);
     let s = seqs.entry(Topic::Scan).or_default();
     let seq = *s;
@@ -863,7 +862,6 @@ fn flush_scan(
         data: e.buf,
     });
     scan_buf.clear();
-    Ok(())
 }
 
 fn write_geojson(out: &Path, world: &World) -> Result<PathBuf, SimError> {
