@@ -192,27 +192,35 @@ impl<W: Write + Seek> BagWriter<W> {
             return Ok(());
         }
         let raw = std::mem::take(&mut self.chunk);
-        let data = match self.compression {
-            BagCompression::None => raw.clone(),
+        // Uncompressed chunks are written from the buffer itself, without a copy.
+        let compressed = match self.compression {
+            BagCompression::None => None,
             BagCompression::Lz4 => {
                 let mut enc = lz4_flex::frame::FrameEncoder::new(Vec::new());
                 enc.write_all(&raw)?;
-                enc.finish().map_err(io::Error::other)?
+                Some(enc.finish().map_err(io::Error::other)?)
             }
             BagCompression::Bz2 => {
                 let mut enc = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::new(9));
                 enc.write_all(&raw)?;
-                enc.finish()?
+                Some(enc.finish()?)
             }
         };
+        let data: &[u8] = compressed.as_deref().unwrap_or(&raw);
         let mut info = std::mem::take(&mut self.chunk_info);
         info.pos = self.pos;
         let mut h = Vec::new();
         field(&mut h, "op", &[0x05]);
         field(&mut h, "compression", self.compression.name().as_bytes());
         field(&mut h, "size", &(raw.len() as u32).to_le_bytes());
-        let mut buf = Vec::with_capacity(data.len() + 64);
-        record(&mut buf, &h, &data);
+        let mut head = Vec::with_capacity(h.len() + 8);
+        head.extend_from_slice(&(h.len() as u32).to_le_bytes());
+        head.extend_from_slice(&h);
+        head.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        self.out.write_all(&head)?;
+        self.out.write_all(data)?;
+        self.pos += (head.len() + data.len()) as u64;
+        let mut buf = Vec::new();
         for (conn, entries) in std::mem::take(&mut self.chunk_index) {
             let mut h = Vec::new();
             field(&mut h, "op", &[0x04]);
