@@ -80,8 +80,11 @@ pub struct LidarRequest {
 pub struct ScanEntry {
     /// Scan number from 0.
     pub index: u64,
-    /// Scan time (ns since epoch).
+    /// Scan time (ns since epoch) on the device clock.
     pub stamp_ns: i64,
+    /// The same instant on the host clock (offset and drift from the clock summary), the clock
+    /// camera frames and other messages are stamped with; `None` without host times.
+    pub host_stamp_ns: Option<i64>,
     /// Packets in the scan.
     pub packets: u32,
     /// Points kept.
@@ -297,6 +300,7 @@ impl Exporter {
         self.scans.push(ScanEntry {
             index: idx,
             stamp_ns: scan.meta.stamp_ns,
+            host_stamp_ns: None,
             packets: scan.meta.packets,
             points: scan.meta.points,
             complete: scan.meta.complete,
@@ -732,6 +736,14 @@ fn export_into(
     };
     let det = run.detection.clone().expect("detected when running");
     let mut ex = run.exporter;
+    if let Some(c) = clock.as_ref().filter(|c| c.samples > 0) {
+        // A packet's device stamp is its first firing, and it can only be sent after its last
+        // one: one packet duration of the envelope offset is transmission, not clock offset.
+        let packet_ns = det.model.packet_spacing_ns(det.return_mode);
+        for s in &mut ex.scans {
+            s.host_stamp_ns = Some(c.device_to_host_ns(s.stamp_ns) - packet_ns);
+        }
+    }
     let mut files = vec!["scans.json".to_string(), "range_images.npy".to_string()];
     if let Some(npy) = ex.npy.take() {
         npy.finish()?;

@@ -386,6 +386,17 @@ fn lidar_stage_recovers_the_simulated_clock_offset_and_scans() {
         "{host_minus_device_ms} ms vs {want_ms} ms"
     );
     let scans = j["scans"].as_array().unwrap();
+    // Each scan's host-clock stamp lands where the simulator put it: the last point's firing,
+    // ~0.1 ms + one packet before the host captured the scan's last packet.
+    for s in scans {
+        let host = s["host_stamp_ns"].as_i64().unwrap();
+        let captured = s["meta"]["last_packet_host_ns"].as_i64().unwrap();
+        let lead_us = (captured - host) as f64 * 1e-3;
+        assert!(
+            (0.0..1500.0).contains(&lead_us),
+            "host stamp {lead_us} µs before capture: {s}"
+        );
+    }
     // 10 Hz, cut behind the vehicle: 30 sweeps in 3 s, the first and last partial.
     assert!((30..=31).contains(&scans.len()), "{}", scans.len());
     let complete = scans.iter().filter(|s| s["complete"] == true).count();

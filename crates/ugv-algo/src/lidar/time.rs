@@ -182,6 +182,15 @@ pub struct ClockSummary {
     pub span_s: f64,
 }
 
+impl ClockSummary {
+    /// A device-clock time on the host clock: the lower-envelope offset (latency removed)
+    /// plus the drift since `first_device_ns`.
+    pub fn device_to_host_ns(&self, device_ns: i64) -> i64 {
+        let dt = (device_ns - self.first_device_ns) as f64;
+        device_ns + (self.offset_ns + self.drift_ppm * 1e-6 * dt).round() as i64
+    }
+}
+
 impl ClockStats {
     /// No samples yet.
     pub fn new() -> Self {
@@ -737,6 +746,24 @@ mod tests {
             sto += t * o;
         }
         (n * sto - st * so) / (n * stt - st * st) * 1e6
+    }
+
+    #[test]
+    fn device_times_map_to_the_host_clock_with_drift() {
+        // 20 minutes, host 37.5 ppm fast, 5 ms ahead (plus the 30 µs latency floor).
+        let d = drive(1200, 37.5, 5_000_000, 1, 1);
+        let sum = summarize(&d);
+        let t = sum.first_device_ns + 600_000_000_000; // ten minutes in
+        let want = t + 5_030_000 + (37.5e-6 * 600e9) as i64;
+        assert!(
+            (sum.device_to_host_ns(t) - want).abs() < 20_000,
+            "{} vs {want}",
+            sum.device_to_host_ns(t)
+        );
+        assert_eq!(
+            sum.device_to_host_ns(sum.first_device_ns),
+            sum.first_device_ns + sum.offset_ns.round() as i64
+        );
     }
 
     #[test]
