@@ -111,6 +111,9 @@ options give byte-identical files on any thread count.")]
         /// Chunk compression of drive.bag.
         #[arg(long, value_enum, default_value = "none")]
         bag_compression: BagCompressionArg,
+        /// Chunk compression of drive.mcap (lz4: a quarter of zstd's CPU at a similar size here).
+        #[arg(long, value_enum, default_value = "lz4")]
+        mcap_compression: McapCompressionArg,
         /// Also publish raw sensor_msgs/Image frames on /camera/image_raw at this rate (Hz).
         #[arg(long, default_value_t = 0.0)]
         raw_images: f64,
@@ -229,6 +232,14 @@ enum SimFormat {
     Bag,
     Mcap,
     Both,
+}
+
+/// MCAP chunk compression.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum McapCompressionArg {
+    None,
+    Lz4,
+    Zstd,
 }
 
 /// ROS1 bag chunk compression.
@@ -435,6 +446,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
             format,
             lidar_pcap,
             bag_compression,
+            mcap_compression,
             raw_images,
             camera_subsample,
             jpeg_quality,
@@ -443,6 +455,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
             force,
             json,
         } => {
+            use ugv_formats::write::mcap::McapCompression;
             use ugv_formats::write::ros1bag::BagCompression;
             let mut opts = ugv_sim::SimOptions {
                 world: match world {
@@ -457,7 +470,11 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
                     BagCompressionArg::Lz4 => BagCompression::Lz4,
                     BagCompressionArg::Bz2 => BagCompression::Bz2,
                 }),
-                mcap: format != SimFormat::Bag,
+                mcap: (format != SimFormat::Bag).then_some(match mcap_compression {
+                    McapCompressionArg::None => McapCompression::None,
+                    McapCompressionArg::Lz4 => McapCompression::Lz4,
+                    McapCompressionArg::Zstd => McapCompression::Zstd,
+                }),
                 pcap: lidar_pcap,
                 raw_image_hz: raw_images,
                 truth_seconds,

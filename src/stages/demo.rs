@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use indicatif::ProgressBar;
 use serde::Serialize;
+use ugv_formats::write::mcap::McapCompression;
 use ugv_formats::write::ros1bag::BagCompression;
 use ugv_sim::world::WorldKind;
 use ugv_sim::SimOptions;
@@ -87,7 +88,7 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             seconds: req.seconds,
             seed: seed + if world == WorldKind::Campus { 1 } else { 0 },
             bag: Some(BagCompression::None),
-            mcap: world == WorldKind::Campus,
+            mcap: (world == WorldKind::Campus).then_some(McapCompression::Lz4),
             pcap: world == WorldKind::Corridor,
             ..SimOptions::default()
         };

@@ -68,7 +68,7 @@ pub fn options_json(o: &SimOptions) -> serde_json::Value {
         "seed": o.seed,
         "start_ns": o.start_ns,
         "bag": o.bag.map(|c| format!("{c:?}").to_lowercase()),
-        "mcap": o.mcap,
+        "mcap": o.mcap.map(|c| c.name()),
         "pcap": o.pcap,
         "raw_image_hz": o.raw_image_hz,
         "camera": {

@@ -13,6 +13,7 @@ use ugv_formats::msg::{
     CompressedImage, Header, Image, Imu, Odometry, Pose, PoseStamped, Quaternion, Ros1Encoder,
     TfMessage, TransformStamped, Twist, Vector3, VelodynePacket, VelodyneScan,
 };
+use ugv_formats::write::mcap::McapCompression;
 use ugv_formats::write::ros1bag::BagCompression;
 
 use crate::output::{seconds, LogSinks, PcapSink, TextSink, Topic};
@@ -70,8 +71,8 @@ pub struct SimOptions {
     pub start_ns: i64,
     /// Write `drive.bag` with this chunk compression.
     pub bag: Option<BagCompression>,
-    /// Write `drive.mcap`.
-    pub mcap: bool,
+    /// Write `drive.mcap` with this chunk compression.
+    pub mcap: Option<McapCompression>,
     /// Write `velodyne.pcap`.
     pub pcap: bool,
     /// Also publish raw `sensor_msgs/Image` frames at this rate (Hz), 0 = none.
@@ -92,7 +93,7 @@ impl Default for SimOptions {
             // 2024-05-01T11:59:40Z: the device's top-of-hour counter wraps 20 s in.
             start_ns: 1_714_564_780_000_000_000,
             bag: Some(BagCompression::None),
-            mcap: false,
+            mcap: None,
             pcap: false,
             raw_image_hz: 0.0,
             camera: CameraModel::default(),
@@ -246,7 +247,7 @@ pub fn simulate(
             opts.seconds
         )));
     }
-    if opts.bag.is_none() && !opts.mcap && !opts.pcap {
+    if opts.bag.is_none() && opts.mcap.is_none() && !opts.pcap {
         return Err(SimError::Options(
             "nothing to write: choose a bag, MCAP or pcap output".into(),
         ));
@@ -271,7 +272,7 @@ pub fn simulate(
         .collect();
     let topic_index: BTreeMap<Topic, usize> =
         topics.iter().enumerate().map(|(i, t)| (*t, i)).collect();
-    let sinks = if opts.bag.is_some() || opts.mcap {
+    let sinks = if opts.bag.is_some() || opts.mcap.is_some() {
         Some(LogSinks::open(out, &topics, opts.bag, opts.mcap)?)
     } else {
         None

@@ -6,7 +6,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use ugv_formats::msg::{ros1_definition, Ros1Definition};
-use ugv_formats::write::mcap::McapRos1Writer;
+use ugv_formats::write::mcap::{McapCompression, McapRos1Writer};
 use ugv_formats::write::pcap::PcapWriter;
 use ugv_formats::write::ros1bag::{BagCompression, BagWriter};
 
@@ -143,7 +143,7 @@ impl LogSinks {
         dir: &Path,
         topics: &[Topic],
         bag: Option<BagCompression>,
-        mcap: bool,
+        mcap: Option<McapCompression>,
     ) -> Result<LogSinks, SimError> {
         let defs = definitions(topics)?;
         let latch = |t: &Topic| *t == Topic::TfStatic;
@@ -161,9 +161,9 @@ impl LogSinks {
             }
             None => None,
         };
-        let mcap = if mcap {
+        let mcap = if let Some(c) = mcap {
             let (p, f) = Pending::create(dir, "drive.mcap")?;
-            let mut w = McapRos1Writer::new(f, true).map_err(|e| SimError::io(&p.path, e))?;
+            let mut w = McapRos1Writer::new(f, c).map_err(|e| SimError::io(&p.path, e))?;
             let mut ids = Vec::new();
             for (t, d) in topics.iter().zip(&defs) {
                 ids.push(

@@ -7,7 +7,30 @@ use std::io::Result;
 
 use crate::msg::Ros1Definition;
 
-/// Streams ROS1-serialized messages into an MCAP file (zstd chunks, full summary).
+/// Chunk compression of a written MCAP file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum McapCompression {
+    /// Uncompressed chunks.
+    None,
+    /// LZ4 frames: a quarter of zstd's CPU, nearly its ratio on JPEG-heavy drives.
+    #[default]
+    Lz4,
+    /// zstd level 1.
+    Zstd,
+}
+
+impl McapCompression {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            McapCompression::None => "none",
+            McapCompression::Lz4 => "lz4",
+            McapCompression::Zstd => "zstd",
+        }
+    }
+}
+
+/// Streams ROS1-serialized messages into an MCAP file (chunked, full summary).
 pub struct McapRos1Writer<W: Write + Seek> {
     inner: mcap::Writer<W>,
     schemas: BTreeMap<String, u16>,
@@ -19,9 +42,13 @@ fn err(e: mcap::McapError) -> std::io::Error {
 }
 
 impl<W: Write + Seek> McapRos1Writer<W> {
-    /// Starts an MCAP file with `ros1` profile; `zstd` picks zstd over uncompressed chunks.
-    pub fn new(out: W, zstd: bool) -> Result<Self> {
-        let compression = zstd.then_some(mcap::Compression::Zstd);
+    /// Starts an MCAP file with the `ros1` profile and the given chunk compression.
+    pub fn new(out: W, compression: McapCompression) -> Result<Self> {
+        let compression = match compression {
+            McapCompression::None => None,
+            McapCompression::Lz4 => Some(mcap::Compression::Lz4),
+            McapCompression::Zstd => Some(mcap::Compression::Zstd),
+        };
         let inner = mcap::WriteOptions::new()
             .profile("ros1")
             .library("ugvdata")
