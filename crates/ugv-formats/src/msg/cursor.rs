@@ -200,6 +200,11 @@ impl<'a> Cursor<'a> {
 
     /// A failure at the current offset.
     #[cold]
+    /// Length of the whole message.
+    pub(crate) fn len(&self) -> usize {
+        self.data.len()
+    }
+
     pub(crate) fn fail(&self, detail: String) -> Fail {
         Fail::new(self.pos, detail)
     }

@@ -101,6 +101,11 @@ enum Shape {
     Counted,
 }
 
+/// Values any message may decode to, whatever its size.
+const VALUE_BUDGET_BASE: u64 = 1 << 20;
+/// Further values per payload byte (real messages need well under one).
+const VALUE_BUDGET_PER_BYTE: u64 = 16;
+
 #[derive(Debug, Clone)]
 struct FieldPlan {
     elem: Elem,
@@ -221,24 +226,31 @@ impl Plan {
     /// Decodes one message; trailing bytes (CDR padding) are ignored.
     pub(crate) fn decode(&self, data: &[u8]) -> R<Value> {
         let mut c = Cursor::new(self.encoding, data)?;
-        self.decode_struct(self.root, &mut c).map(Value::Struct)
+        // Values that occupy no bytes (empty structs) let a definition whose types each hold
+        // two of the next expand to 2^depth values for a few bytes of payload; a budget
+        // linear in the payload keeps decoding time and memory bounded by the input.
+        let mut budget = VALUE_BUDGET_BASE + VALUE_BUDGET_PER_BYTE * data.len() as u64;
+        self.decode_struct(self.root, &mut c, &mut budget)
+            .map(Value::Struct)
     }
 
-    fn decode_struct(&self, idx: usize, c: &mut Cursor<'_>) -> R<Struct> {
+    fn decode_struct(&self, idx: usize, c: &mut Cursor<'_>, budget: &mut u64) -> R<Struct> {
         let Some(sp) = self.structs.get(idx) else {
             return Err(c.fail("decode plan refers to a missing struct".into()));
         };
         let mut values = Vec::with_capacity(sp.fields.len());
         for (f, name) in sp.fields.iter().zip(sp.names.iter()) {
-            let v = self.decode_field(f, c).map_err(|e| e.in_field(name))?;
+            let v = self
+                .decode_field(f, c, budget)
+                .map_err(|e| e.in_field(name))?;
             values.push(v);
         }
         Ok(Struct::new(sp.names.clone(), values))
     }
 
-    fn decode_field(&self, f: &FieldPlan, c: &mut Cursor<'_>) -> R<Value> {
+    fn decode_field(&self, f: &FieldPlan, c: &mut Cursor<'_>, budget: &mut u64) -> R<Value> {
         let n = match f.shape {
-            Shape::Scalar => return self.decode_elem(f.elem, c),
+            Shape::Scalar => return self.decode_elem(f.elem, c, budget),
             Shape::Fixed(n) => n,
             Shape::Counted => c.seq_len(f.elem_min, elem_name(f.elem))?,
         };
@@ -248,15 +260,27 @@ impl Plan {
         c.check_count(n, f.elem_min, elem_name(f.elem))?;
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
-            out.push(self.decode_elem(f.elem, c).map_err(|e| e.at_index(i))?);
+            out.push(
+                self.decode_elem(f.elem, c, budget)
+                    .map_err(|e| e.at_index(i))?,
+            );
         }
         Ok(Value::Array(out))
     }
 
     #[inline]
-    fn decode_elem(&self, e: Elem, c: &mut Cursor<'_>) -> R<Value> {
+    fn decode_elem(&self, e: Elem, c: &mut Cursor<'_>, budget: &mut u64) -> R<Value> {
+        if *budget == 0 {
+            return Err(c.fail(format!(
+                "the definition expands to more values than a {}-byte message can hold \
+                 (limit {VALUE_BUDGET_BASE} + {VALUE_BUDGET_PER_BYTE} per byte): \
+                 nested types without data",
+                c.len()
+            )));
+        }
+        *budget -= 1;
         Ok(match e {
-            Elem::Struct(i) => Value::Struct(self.decode_struct(i, c)?),
+            Elem::Struct(i) => Value::Struct(self.decode_struct(i, c, budget)?),
             Elem::Prim(p) => match p {
                 Prim::Bool => Value::Bool(c.bool()?),
                 Prim::I8 => Value::I8(c.i8()?),
@@ -576,6 +600,23 @@ mod tests {
         assert_eq!(v.get("data"), Some(&Value::F32(1.25)));
         assert!(decode_dynamic(&r, "std_msgs/Float32", Encoding::Other, &[]).is_err());
         assert!(decode_dynamic(&r, "std_msgs/Missing", Encoding::Ros1, &[]).is_err());
+    }
+
+    #[test]
+    fn exponentially_nested_empty_types_fail_fast() {
+        // T0 holds two T1, each two T2, ... T40 is empty: 2^40 values from no bytes.
+        let mut def = String::from("p/T1 a\np/T1 b\n");
+        for i in 1..40 {
+            def += &format!("===\nMSG: p/T{i}\np/T{} a\np/T{} b\n", i + 1, i + 1);
+        }
+        def += "===\nMSG: p/T40\n";
+        let c =
+            MessageCodec::from_definition("p/T0", Encoding::Ros1, &def, DefinitionFormat::Ros1Msg)
+                .unwrap();
+        let t = std::time::Instant::now();
+        let e = c.decode(&[]).unwrap_err().to_string();
+        assert!(e.contains("expands to more values"), "{e}");
+        assert!(t.elapsed().as_secs() < 5, "took {:?}", t.elapsed());
     }
 
     #[test]
