@@ -102,7 +102,7 @@ enum Shape {
 }
 
 /// Values any message may decode to, whatever its size.
-const VALUE_BUDGET_BASE: u64 = 1 << 20;
+const VALUE_BUDGET_BASE: u64 = 1 << 16;
 /// Further values per payload byte (real messages need well under one).
 const VALUE_BUDGET_PER_BYTE: u64 = 16;
 
