@@ -155,6 +155,21 @@ fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
         .filter_map(|f| f["properties"]["class"].as_str())
         .collect();
     assert_eq!(classes, ["industrial", "parking_lot", "off_road"]);
+    // RFC 7946 geometry in WGS84 around the map origin; map-frame metres in the properties.
+    let f = &g["features"][2];
+    assert_eq!(
+        f["properties"]["map_polygon"][0],
+        serde_json::json!([100.0, -90.0])
+    );
+    let lon_lat = &f["geometry"]["coordinates"][0][0];
+    let (lon, lat) = (lon_lat[0].as_f64().unwrap(), lon_lat[1].as_f64().unwrap());
+    let lat0 = g["ugvdata:map_origin"]["lat"].as_f64().unwrap();
+    let lon0 = g["ugvdata:map_origin"]["lon"].as_f64().unwrap();
+    assert!((lat - (lat0 - 90.0 / 111_320.0)).abs() < 1e-9, "{lat}");
+    assert!(
+        (lon - (lon0 + 100.0 / (111_320.0 * lat0.to_radians().cos()))).abs() < 1e-9,
+        "{lon}"
+    );
 }
 
 #[test]

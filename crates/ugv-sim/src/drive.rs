@@ -235,6 +235,16 @@ fn tum_line(ns: i64, x: f64, y: f64, z: f64, q: [f64; 4]) -> String {
 /// Local map origin for GPS sentences and GeoJSON (an arbitrary campus).
 pub const ORIGIN_LAT_LON: (f64, f64) = (48.7758, 9.1829);
 
+/// WGS84 (lat, lon) of a map-frame point: equirectangular about [`ORIGIN_LAT_LON`] (x east,
+/// y north), exact to centimetres over a campus. Position packets and regions.geojson use it.
+pub fn map_to_wgs84(x: f64, y: f64) -> (f64, f64) {
+    let (lat0, lon0) = ORIGIN_LAT_LON;
+    (
+        lat0 + y / 111_320.0,
+        lon0 + x / (111_320.0 * lat0.to_radians().cos()),
+    )
+}
+
 /// Simulates a drive into `out` (created if missing); `progress` gets simulated seconds done.
 pub fn simulate(
     opts: &SimOptions,
@@ -714,9 +724,7 @@ pub fn simulate(
             while (pos_due as f64) + 0.5 <= t0 && (pos_due as f64) + 0.5 < batch_end {
                 let tp = pos_due as f64 + 0.5;
                 let s = state_at(tp);
-                let (lat0, lon0) = ORIGIN_LAT_LON;
-                let lat = lat0 + s.y / 111_320.0;
-                let lon = lon0 + s.x / (111_320.0 * lat0.to_radians().cos());
+                let (lat, lon) = map_to_wgs84(s.x, s.y);
                 let p = position_packet(&clock, tp, gps, ns(tp), lat, lon);
                 if let Some(pc) = pcap.as_mut() {
                     pc.write(ns(tp) + 150_000, 8308, &p)?;
@@ -866,28 +874,41 @@ fn flush_scan(
 }
 
 fn write_geojson(out: &Path, world: &World) -> Result<PathBuf, SimError> {
+    // RFC 7946 coordinates (WGS84 lon, lat), so GIS tools place the regions; the map-frame
+    // metres that /gt/pose and gt.tum use ride along in the properties.
+    let wgs = |pts: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        pts.iter()
+            .map(|p| {
+                let (lat, lon) = map_to_wgs84(p[0], p[1]);
+                [lon, lat]
+            })
+            .collect()
+    };
+    let closed = |pts: &[[f64; 2]]| {
+        let mut v = pts.to_vec();
+        v.push(pts[0]);
+        v
+    };
     let mut features = Vec::new();
     for r in &world.regions {
-        let mut ring: Vec<[f64; 2]> = r.polygon.clone();
-        ring.push(r.polygon[0]);
+        let ring = closed(&r.polygon);
         features.push(serde_json::json!({
             "type": "Feature",
-            "properties": {"class": r.class},
-            "geometry": {"type": "Polygon", "coordinates": [ring]},
+            "properties": {"class": r.class, "map_polygon": ring},
+            "geometry": {"type": "Polygon", "coordinates": [wgs(&ring)]},
         }));
     }
-    let mut line: Vec<[f64; 2]> = world.route.points().to_vec();
-    line.push(world.route.points()[0]);
+    let line = closed(world.route.points());
     features.push(serde_json::json!({
         "type": "Feature",
-        "properties": {"route": world.route_name},
-        "geometry": {"type": "LineString", "coordinates": line},
+        "properties": {"route": world.route_name, "map_line": line},
+        "geometry": {"type": "LineString", "coordinates": wgs(&line)},
     }));
+    let (lat0, lon0) = ORIGIN_LAT_LON;
     let doc = serde_json::json!({
         "type": "FeatureCollection",
-        "ugvdata:frame": "map",
-        "ugvdata:units": "m",
-        "ugvdata:note": "coordinates are x, y in the drive's map frame (the frame of /gt/pose and gt.tum), not WGS84",
+        "ugvdata:map_origin": {"lat": lat0, "lon": lon0},
+        "ugvdata:projection": "geometry is WGS84 (lon, lat); properties.map_polygon / map_line are the same shapes in the drive's map frame (x east, y north, metres; the frame of /gt/pose and gt.tum): lat = lat0 + y/111320, lon = lon0 + x/(111320 cos lat0)",
         "features": features,
     });
     let mut t = TextSink::open(out, "regions.geojson", "")?;
