@@ -133,7 +133,9 @@ pub struct SimSummary {
     pub steering_balance: BTreeMap<String, u64>,
     /// Share of ground-truth poses per region class (campus).
     pub region_share: BTreeMap<String, f64>,
-    /// Files written (relative to the output directory).
+    /// Files written (relative to the output directory); simulate.json lists them with
+    /// sizes and hashes under `outputs`, so they are not serialised twice.
+    #[serde(skip)]
     pub files: Vec<String>,
 }
 
