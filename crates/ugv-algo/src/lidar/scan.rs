@@ -44,6 +44,10 @@ pub enum CutGranularity {
     Block,
     /// Whole packets: the packet whose last block crosses the cut ends the scan.
     Packet,
+    /// Whole packets as the ROS `velodyne_driver` cuts them into VelodyneScan messages: the
+    /// packet whose *first* block's azimuth passes the cut (from the previous packet's first
+    /// block) is the last of its scan.
+    Driver,
 }
 
 /// The clock point times are on.
@@ -464,8 +468,13 @@ impl ScanAssembler {
                     self.prev_cov = Some(c);
                 }
             }
-            CutGranularity::Packet => {
-                let c = self.cov(info.group_azimuth[info.groups - 1]);
+            CutGranularity::Packet | CutGranularity::Driver => {
+                let g = if self.cfg.granularity == CutGranularity::Driver {
+                    0
+                } else {
+                    info.groups - 1
+                };
+                let c = self.cov(info.group_azimuth[g]);
                 ends_scan = self.prev_cov.is_some_and(|p| p > 18000 && c < p);
                 self.prev_cov = Some(c);
             }
