@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use ugvdata::config::PipelineConfig;
 use ugvdata::exit;
-use ugvdata::stages::{demo, info, ingest, lidar, simulate};
+use ugvdata::stages::{dataset, demo, info, ingest, lidar, simulate};
 
 #[derive(Parser)]
 #[command(
@@ -70,6 +70,44 @@ into place when complete. Exit 3 when damaged input lost data (everything intact
         #[arg(long = "topic", value_name = "TOPIC")]
         topics: Vec<String>,
         /// Replace an existing drive directory.
+        #[arg(long)]
+        force: bool,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Build a training dataset from drive stores: aligned, labelled, normalised WebDataset/Parquet shards.
+    #[command(
+        name = "build-dataset",
+        after_help = "Examples:\n  \
+ugvdata build-dataset --pipeline pipelines/corridor-steering.toml --drives drives/c1 drives/c2 --out datasets/steer\n  \
+ugvdata build-dataset --pipeline pipelines/campus-environment.toml --drives drives/a@training drives/b@unseen \\\n      --labels sim/a/regions.geojson --out datasets/env --format parquet --json\n\n\
+Each LiDAR scan (or camera frame, per the recipe) is a candidate sample: its camera frame is \
+chosen by the [dataset.camera] policy within max_skew_ms, its steering and class labels at the \
+sample time; every dropped candidate is counted by reason. Splits are whole drives or routes. \
+Normalisation statistics come from the training split only. Written to a temporary directory \
+and renamed when complete; re-running with the same inputs reports `up to date`."
+    )]
+    BuildDataset {
+        /// Pipeline config with a [dataset] section (pipelines/*.toml).
+        #[arg(long)]
+        pipeline: PathBuf,
+        /// Drive stores (from `ugvdata ingest`), optionally tagged with a route: DIR@ROUTE.
+        #[arg(long, required = true, num_args = 1..)]
+        drives: Vec<String>,
+        /// Dataset directory to create.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Shard formats.
+        #[arg(long, value_enum, default_value = "both")]
+        format: dataset::shards::OutFormat,
+        /// GeoJSON regions or CSV intervals for environment labels (overrides the config's path).
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// Worker threads (default: all cores); output is identical for any count.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Rebuild even when an existing dataset is there.
         #[arg(long)]
         force: bool,
         /// Print a machine-readable JSON summary.
@@ -368,6 +406,59 @@ fn drive_info(dir: &std::path::Path, json: bool) -> anyhow::Result<i32> {
 
 fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
+        Command::BuildDataset {
+            pipeline,
+            drives,
+            out,
+            format,
+            labels,
+            threads,
+            force,
+            json,
+        } => {
+            let req = dataset::BuildRequest {
+                pipeline,
+                drives: drives
+                    .iter()
+                    .map(|d| dataset::DriveSpec::parse(d))
+                    .collect(),
+                out: out.clone(),
+                format,
+                labels,
+                force,
+                progress: !json && std::io::stderr().is_terminal(),
+            };
+            let run = || dataset::build(&req);
+            let o = match threads {
+                Some(n) => rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build()
+                    .context("starting worker threads")?
+                    .install(run),
+                None => run(),
+            }
+            .with_context(|| format!("building dataset {}", out.display()))?;
+            if json {
+                print_out(&(serde_json::to_string_pretty(&o)? + "\n"))?;
+            } else {
+                let mut s = if o.up_to_date {
+                    format!("{}: up to date ({} samples)\n", o.out, o.samples)
+                } else {
+                    format!("{}: {} samples\n", o.out, o.samples)
+                };
+                for (k, v) in &o.splits {
+                    s += &format!("  split {k:10} {v:8} samples\n");
+                }
+                for (k, v) in &o.dropped {
+                    s += &format!("  dropped {k:16} {v:8}\n");
+                }
+                for sh in &o.shards {
+                    s += &format!("  {} ({} samples)\n", sh.path, sh.samples);
+                }
+                print_out(&s)?;
+            }
+            Ok(exit::OK)
+        }
         Command::Lidar {
             input,
             out,

@@ -13,7 +13,7 @@ use ugv_sim::world::WorldKind;
 use ugv_sim::SimOptions;
 
 use crate::config::PipelineConfig;
-use crate::stages::{ingest, lidar, simulate};
+use crate::stages::{dataset, ingest, lidar, simulate};
 
 /// The corridor recipe, as shipped in `pipelines/`.
 pub const CORRIDOR_PIPELINE: &str = include_str!("../../pipelines/corridor-steering.toml");
@@ -75,12 +75,34 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
         );
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // The built-in recipes, written out so the user sees (and can edit) what ran.
+    let recipes = out.join("pipelines");
+    std::fs::create_dir_all(&recipes).with_context(|| format!("creating {}", recipes.display()))?;
+    for (n, text) in [
+        ("corridor-steering.toml", CORRIDOR_PIPELINE),
+        ("campus-environment.toml", CAMPUS_PIPELINE),
+    ] {
+        std::fs::write(recipes.join(n), text)
+            .with_context(|| format!("writing {}", recipes.join(n).display()))?;
+    }
     let mut steps = Vec::new();
-    let drives: [(&str, WorldKind, &str, &str); 2] = [
-        ("corridor", WorldKind::Corridor, "loop", CORRIDOR_PIPELINE),
-        ("campus", WorldKind::Campus, "training", CAMPUS_PIPELINE),
+    let drives: [(&str, WorldKind, &str, &str, &str); 2] = [
+        (
+            "corridor",
+            WorldKind::Corridor,
+            "loop",
+            CORRIDOR_PIPELINE,
+            "corridor-steering.toml",
+        ),
+        (
+            "campus",
+            WorldKind::Campus,
+            "training",
+            CAMPUS_PIPELINE,
+            "campus-environment.toml",
+        ),
     ];
-    for (name, world, route, pipeline) in drives {
+    for (name, world, route, pipeline, recipe) in drives {
         let raw = out.join("raw").join(name);
         let opts = SimOptions {
             world,
@@ -179,16 +201,43 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
                 seconds: t.elapsed().as_secs_f64(),
             });
         }
+
+        bar.set_message(format!("building the {name} dataset"));
+        let t = std::time::Instant::now();
+        let ds_dir = out.join("datasets").join(name);
+        let o = dataset::build(&dataset::BuildRequest {
+            pipeline: recipes.join(recipe),
+            drives: vec![dataset::DriveSpec {
+                dir: drive_dir.clone(),
+                route: (world == WorldKind::Campus).then(|| route.to_string()),
+            }],
+            out: ds_dir.clone(),
+            format: dataset::shards::OutFormat::Both,
+            labels: (world == WorldKind::Campus).then(|| raw.join("regions.geojson")),
+            force: true,
+            progress: false,
+        })
+        .with_context(|| format!("building the {name} dataset"))?;
+        let splits: Vec<String> = o.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        let dropped: u64 = o.dropped.values().sum();
+        steps.push(DemoStep {
+            stage: "build-dataset".into(),
+            drive: name.into(),
+            output: ds_dir.display().to_string(),
+            result: format!(
+                "{} samples ({}), {dropped} dropped, {} shards (WebDataset + Parquet)",
+                o.samples,
+                splits.join(", "),
+                o.shards.len()
+            ),
+            seconds: t.elapsed().as_secs_f64(),
+        });
     }
     let report = DemoReport {
         seed,
         out: out.display().to_string(),
         steps,
-        pending_stages: vec![
-            "build-dataset".into(),
-            "evaluate-odometry".into(),
-            "release".into(),
-        ],
+        pending_stages: vec!["evaluate-odometry".into(), "release".into()],
     };
     let p = out.join("demo.json");
     std::fs::write(&p, serde_json::to_string_pretty(&report)? + "\n")
@@ -204,7 +253,7 @@ pub fn render(r: &DemoReport) -> String {
     );
     for st in &r.steps {
         s += &format!(
-            "  {:<9} {:<9} {:6.1} s  {}\n            -> {}\n",
+            "  {:<13} {:<9} {:6.1} s  {}\n                -> {}\n",
             st.stage, st.drive, st.seconds, st.result, st.output
         );
     }

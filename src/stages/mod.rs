@@ -1,5 +1,6 @@
 //! Pipeline stages: orchestration of readers, algorithms and the store.
 
+pub mod dataset;
 pub mod demo;
 pub mod info;
 pub mod ingest;

@@ -2,4 +2,5 @@
 
 pub mod blob;
 pub mod manifest;
+pub mod reader;
 pub mod table;

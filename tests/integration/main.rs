@@ -1,6 +1,7 @@
 //! Integration tests: the real `ugvdata` binary on the fixtures.
 
 mod cli;
+mod dataset;
 mod info;
 mod ingest;
 mod lidar;

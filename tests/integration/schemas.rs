@@ -2,7 +2,7 @@
 
 use crate::util::*;
 
-fn validator(name: &str) -> jsonschema::Validator {
+pub(crate) fn validator(name: &str) -> jsonschema::Validator {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("schemas")
         .join(name);
@@ -12,7 +12,7 @@ fn validator(name: &str) -> jsonschema::Validator {
         .unwrap_or_else(|e| panic!("{name} is not a valid schema: {e}"))
 }
 
-fn assert_valid(v: &jsonschema::Validator, doc: &serde_json::Value, what: &str) {
+pub(crate) fn assert_valid(v: &jsonschema::Validator, doc: &serde_json::Value, what: &str) {
     let errors: Vec<String> = v
         .iter_errors(doc)
         .map(|e| format!("{} at {}", e, e.instance_path))
@@ -172,4 +172,30 @@ fn simulate_and_demo_reports_validate() {
     ]);
     assert_eq!(code, 0, "{doc}");
     assert_valid(&validator("demo.schema.json"), &doc, "demo --json");
+}
+
+#[test]
+fn shipped_pipelines_validate_and_bad_ones_do_not() {
+    let v = validator("pipeline.schema.json");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let t: toml::Value = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            let doc = serde_json::to_value(&t).unwrap();
+            assert_valid(&v, &doc, &p.display().to_string());
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+    for bad in [
+        "[dataset.camera]\npolicy = \"closest\"\n",
+        "[dataset]\ntrigerr = \"lidar\"\n",
+        "[dataset.failures]\nfraction = 1.5\n",
+        "[ingest.roles]\n\"/cam\" = \"kamera\"\n",
+    ] {
+        let t: toml::Value = toml::from_str(bad).unwrap();
+        assert!(!v.is_valid(&serde_json::to_value(&t).unwrap()), "{bad}");
+    }
 }

@@ -311,8 +311,10 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         ("simulate", "corridor"),
         ("ingest", "corridor"),
         ("lidar", "corridor"),
+        ("build-dataset", "corridor"),
         ("simulate", "campus"),
         ("ingest", "campus"),
+        ("build-dataset", "campus"),
     ];
     assert_eq!(steps, want.map(|(a, b)| (a.to_string(), b.to_string())));
     for s in j["steps"].as_array().unwrap() {
@@ -320,6 +322,8 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
     }
     assert!(out.join("drives/corridor/drive.json").exists());
     assert!(out.join("lidar/corridor/scans.json").exists());
+    assert!(out.join("datasets/corridor/train-000000.tar").exists());
+    assert!(out.join("datasets/campus/manifest.json").exists());
     // A second run replaces the first; a foreign directory is refused.
     let (code, _) = run_json(&[
         "demo",

@@ -1,0 +1,441 @@
+//! Labels of a sample: the steering command and the environment class at its time.
+
+use std::path::{Path, PathBuf};
+
+use ugv_algo::align::{Miss, Signal};
+use ugv_algo::geo::Polygon;
+
+use super::config::{EnvironmentConfig, SteeringConfig, SteeringSource, StreamClock};
+use super::BuildError;
+use crate::store::manifest::Stream;
+use crate::store::reader::Drive;
+
+/// Steering class names, in order.
+pub const STEERING_CLASSES: [&str; 3] = ["left", "straight", "right"];
+
+/// The steering class of a value: negative = left.
+pub fn steering_class(v: f64, threshold: f64) -> usize {
+    if v < -threshold {
+        0
+    } else if v > threshold {
+        2
+    } else {
+        1
+    }
+}
+
+/// A drive's steering signal in [-100, 100].
+pub struct Steering {
+    signal: Signal,
+    cfg: SteeringConfig,
+}
+
+impl Steering {
+    /// Reads and maps the steering stream of a drive.
+    pub fn load(drive: &Drive, stream: &Stream, cfg: &SteeringConfig) -> Result<Self, BuildError> {
+        let col = match (cfg.source, stream.kind.as_str()) {
+            (SteeringSource::Twist, "twist" | "twist_stamped") => {
+                let (lin, ax) = cfg.field.split_once('.').unwrap_or(("angular", "z"));
+                format!("{}{}", if lin == "linear" { "v" } else { "w" }, ax)
+            }
+            (SteeringSource::Scalar | SteeringSource::Pwm, "scalar") => "value".into(),
+            (src, kind) => {
+                return Err(BuildError::Drive {
+                    path: drive.dir.clone(),
+                    detail: format!(
+                        "steering stream `{}` holds {kind} messages, which source = \"{}\" cannot read (twist: Twist/TwistStamped; scalar, pwm: Float32/Float64)",
+                        stream.topic,
+                        match src {
+                            SteeringSource::Twist => "twist",
+                            SteeringSource::Scalar => "scalar",
+                            SteeringSource::Pwm => "pwm",
+                        }
+                    ),
+                })
+            }
+        };
+        let f = drive.read_columns(stream, &["log_time_ns", "header_stamp_ns", &col])?;
+        let t = f.times(cfg.clock == StreamClock::Header)?;
+        let v = f.f64(&col)?;
+        let pairs = t
+            .into_iter()
+            .zip(v)
+            .filter(|(_, v)| v.is_finite())
+            .map(|(t, raw)| (t, map_value(raw, cfg)))
+            .collect();
+        Ok(Steering {
+            signal: Signal::from_pairs(pairs),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The steering value at `t`.
+    pub fn at(&self, t: i64) -> Result<f64, Miss> {
+        self.signal.at(
+            t,
+            self.cfg.interpolation,
+            (self.cfg.window_ms * 1e6).round() as i64,
+        )
+    }
+}
+
+/// Maps a raw command to [-100, 100] (negative = left).
+pub fn map_value(raw: f64, cfg: &SteeringConfig) -> f64 {
+    let v = match cfg.source {
+        SteeringSource::Twist => raw * cfg.scale,
+        SteeringSource::Scalar => raw * cfg.scale + cfg.offset,
+        // Pulse width: 1.5 ms neutral, 1.0 / 2.0 ms full lock.
+        SteeringSource::Pwm => (raw - cfg.pwm_center_ms) / cfg.pwm_half_range_ms * 100.0,
+    };
+    let v = if cfg.invert { -v } else { v };
+    v.clamp(-100.0, 100.0)
+}
+
+/// Environment regions: polygons with a class index, first match wins.
+pub struct Regions {
+    polygons: Vec<(Polygon, usize)>,
+    /// The file's sha256, recorded in the manifest.
+    pub sha256: String,
+}
+
+fn gj_err(path: &Path, what: impl Into<String>) -> BuildError {
+    BuildError::Labels {
+        path: path.to_path_buf(),
+        detail: what.into(),
+    }
+}
+
+fn ring_of(v: &serde_json::Value) -> Option<Vec<(f64, f64)>> {
+    v.as_array()?
+        .iter()
+        .map(|p| Some((p.get(0)?.as_f64()?, p.get(1)?.as_f64()?)))
+        .collect()
+}
+
+fn polygon_of(v: &serde_json::Value) -> Option<Polygon> {
+    let rings = v.as_array()?;
+    let mut it = rings.iter();
+    let outer = ring_of(it.next()?)?;
+    let holes = it.map(ring_of).collect::<Option<Vec<_>>>()?;
+    Some(Polygon { outer, holes })
+}
+
+impl Regions {
+    /// Loads GeoJSON regions in the ground-truth (map) frame: a feature's
+    /// `properties.map_polygon` (metres) when present, else its WGS84 geometry projected
+    /// about the collection's `"ugvdata:map_origin"` (lat, lon).
+    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
+        let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+        let doc: serde_json::Value =
+            serde_json::from_slice(&bytes).map_err(|e| gj_err(path, format!("not JSON: {e}")))?;
+        let features = doc
+            .get("features")
+            .and_then(|f| f.as_array())
+            .ok_or_else(|| {
+                gj_err(
+                    path,
+                    "not a GeoJSON FeatureCollection (no `features` array)",
+                )
+            })?;
+        let origin = doc
+            .get("ugvdata:map_origin")
+            .and_then(|o| Some((o.get("lat")?.as_f64()?, o.get("lon")?.as_f64()?)));
+        let mut polygons = Vec::new();
+        for (i, f) in features.iter().enumerate() {
+            // Only areas are regions; routes (LineString) and points may share the file.
+            let gtype = f
+                .get("geometry")
+                .and_then(|g| g.get("type"))
+                .and_then(|t| t.as_str());
+            if !matches!(gtype, Some("Polygon" | "MultiPolygon")) {
+                continue;
+            }
+            let props = f.get("properties");
+            let class = props
+                .and_then(|p| p.get(&cfg.property))
+                .and_then(|c| c.as_str())
+                .ok_or_else(|| {
+                    gj_err(
+                        path,
+                        format!("feature {i}: no string property `{}`", cfg.property),
+                    )
+                })?;
+            let Some(ci) = cfg.classes.iter().position(|c| c == class) else {
+                return Err(gj_err(
+                    path,
+                    format!(
+                        "feature {i}: class `{class}` is not in [dataset.environment] classes ({})",
+                        cfg.classes.join(", ")
+                    ),
+                ));
+            };
+            if let Some(mp) = props.and_then(|p| p.get("map_polygon")) {
+                let p = polygon_of(mp)
+                    .or_else(|| {
+                        ring_of(mp).map(|outer| Polygon {
+                            outer,
+                            holes: vec![],
+                        })
+                    })
+                    .ok_or_else(|| gj_err(path, format!("feature {i}: bad map_polygon")))?;
+                polygons.push((p, ci));
+                continue;
+            }
+            let g = f
+                .get("geometry")
+                .ok_or_else(|| gj_err(path, format!("feature {i}: no geometry")))?;
+            let Some((lat0, lon0)) = origin else {
+                return Err(gj_err(
+                    path,
+                    format!("feature {i}: WGS84 geometry needs \"ugvdata:map_origin\": {{\"lat\", \"lon\"}} (or properties.map_polygon in map metres)"),
+                ));
+            };
+            let k = 111_320.0;
+            let project = |p: Polygon| {
+                let f = |(lon, lat): (f64, f64)| {
+                    ((lon - lon0) * k * lat0.to_radians().cos(), (lat - lat0) * k)
+                };
+                Polygon {
+                    outer: p.outer.into_iter().map(f).collect(),
+                    holes: p
+                        .holes
+                        .into_iter()
+                        .map(|h| h.into_iter().map(f).collect())
+                        .collect(),
+                }
+            };
+            let coords = g.get("coordinates");
+            match g.get("type").and_then(|t| t.as_str()) {
+                Some("Polygon") => {
+                    let p = coords
+                        .and_then(polygon_of)
+                        .ok_or_else(|| gj_err(path, format!("feature {i}: bad Polygon")))?;
+                    polygons.push((project(p), ci));
+                }
+                Some("MultiPolygon") => {
+                    for pc in coords.and_then(|c| c.as_array()).into_iter().flatten() {
+                        let p = polygon_of(pc).ok_or_else(|| {
+                            gj_err(path, format!("feature {i}: bad MultiPolygon"))
+                        })?;
+                        polygons.push((project(p), ci));
+                    }
+                }
+                other => {
+                    return Err(gj_err(
+                        path,
+                        format!(
+                            "feature {i}: geometry {other:?}, expected Polygon or MultiPolygon"
+                        ),
+                    ))
+                }
+            }
+        }
+        if polygons.is_empty() {
+            return Err(gj_err(path, "no regions"));
+        }
+        Ok(Regions { polygons, sha256 })
+    }
+
+    /// The class index at a map position.
+    pub fn class_at(&self, x: f64, y: f64) -> Option<usize> {
+        self.polygons
+            .iter()
+            .find(|(p, _)| p.contains(x, y))
+            .map(|(_, c)| *c)
+    }
+}
+
+/// Labelled time intervals from a CSV (`start_s,end_s,class[,drive]`, Unix seconds).
+pub struct Intervals {
+    rows: Vec<(i64, i64, usize, Option<String>)>,
+    /// The file's sha256.
+    pub sha256: String,
+}
+
+impl Intervals {
+    /// Loads the CSV; a header line is recognised by a non-numeric first field.
+    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
+        let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+        let text = String::from_utf8(bytes).map_err(|_| gj_err(path, "not UTF-8 text"))?;
+        let mut rows = Vec::new();
+        for (n, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let f: Vec<&str> = line.split(',').map(|s| s.trim()).collect();
+            let line_no = n + 1;
+            let start = f[0].parse::<f64>();
+            if start.is_err() && rows.is_empty() && n == 0 {
+                continue; // header
+            }
+            if f.len() < 3 {
+                return Err(gj_err(
+                    path,
+                    format!("line {line_no}: expected start_s,end_s,class[,drive]"),
+                ));
+            }
+            let num = |s: &str, what: &str| {
+                s.parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        gj_err(
+                            path,
+                            format!("line {line_no}: {what} `{s}` is not a number of seconds"),
+                        )
+                    })
+            };
+            let (a, b) = (num(f[0], "start")?, num(f[1], "end")?);
+            if b < a {
+                return Err(gj_err(path, format!("line {line_no}: end before start")));
+            }
+            let ci = cfg.classes.iter().position(|c| c == f[2]).ok_or_else(|| {
+                gj_err(
+                    path,
+                    format!(
+                        "line {line_no}: class `{}` is not one of {}",
+                        f[2],
+                        cfg.classes.join(", ")
+                    ),
+                )
+            })?;
+            let drive = f.get(3).filter(|d| !d.is_empty()).map(|d| d.to_string());
+            rows.push((
+                (a * 1e9).round() as i64,
+                (b * 1e9).round() as i64,
+                ci,
+                drive,
+            ));
+        }
+        if rows.is_empty() {
+            return Err(gj_err(path, "no intervals"));
+        }
+        Ok(Intervals { rows, sha256 })
+    }
+
+    /// The class of drive `drive` at `t` (first matching interval, end exclusive).
+    pub fn class_at(&self, drive: &str, t: i64) -> Option<usize> {
+        self.rows
+            .iter()
+            .find(|(a, b, _, d)| t >= *a && t < *b && d.as_deref().is_none_or(|d| d == drive))
+            .map(|r| r.2)
+    }
+}
+
+/// A ground-truth track (x, y over time) for region lookups.
+pub struct Track {
+    t: Vec<i64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    max_gap_ns: i64,
+}
+
+impl Track {
+    /// Reads positions of a pose/odometry stream (header clock).
+    pub fn load(
+        drive: &Drive,
+        stream: &Stream,
+        cfg: &EnvironmentConfig,
+    ) -> Result<Self, BuildError> {
+        let f = drive.read_columns(stream, &["log_time_ns", "header_stamp_ns", "x", "y"])?;
+        let t = f.times(true)?;
+        let (x, y) = (f.f64("x")?, f.f64("y")?);
+        let mut idx: Vec<usize> = (0..t.len()).collect();
+        idx.sort_by_key(|&i| t[i]);
+        Ok(Track {
+            t: idx.iter().map(|&i| t[i]).collect(),
+            x: idx.iter().map(|&i| x[i]).collect(),
+            y: idx.iter().map(|&i| y[i]).collect(),
+            max_gap_ns: (cfg.max_pose_gap_ms * 1e6).round() as i64,
+        })
+    }
+
+    /// The position at `t`, interpolated between the poses either side; `None` further than
+    /// the allowed gap from any pose.
+    pub fn at(&self, t: i64) -> Option<(f64, f64)> {
+        let a = self.t.partition_point(|&x| x <= t);
+        let b = a.checked_sub(1);
+        match (b, self.t.get(a)) {
+            (Some(b), Some(&ta))
+                if t - self.t[b] <= self.max_gap_ns && ta - t <= self.max_gap_ns =>
+            {
+                let w = (t - self.t[b]) as f64 / (ta - self.t[b]).max(1) as f64;
+                Some((
+                    self.x[b] + (self.x[a] - self.x[b]) * w,
+                    self.y[b] + (self.y[a] - self.y[b]) * w,
+                ))
+            }
+            (Some(b), _) if t - self.t[b] <= self.max_gap_ns => Some((self.x[b], self.y[b])),
+            (_, Some(&ta)) if ta - t <= self.max_gap_ns => Some((self.x[a], self.y[a])),
+            _ => None,
+        }
+    }
+}
+
+/// Resolves a label file path: as given on the command line, else relative to the pipeline.
+pub fn label_path(cli: Option<&Path>, cfg: Option<&str>, pipeline: &Path) -> Option<PathBuf> {
+    cli.map(Path::to_path_buf).or_else(|| {
+        cfg.map(|c| {
+            let p = Path::new(c);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                pipeline.parent().unwrap_or(Path::new(".")).join(p)
+            }
+        })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steering_mapping() {
+        let mut c = SteeringConfig::default();
+        assert_eq!(map_value(0.3, &c), 30.0);
+        assert_eq!(map_value(-2.0, &c), -100.0);
+        c.invert = true;
+        assert_eq!(map_value(0.3, &c), -30.0);
+        c.invert = false;
+        c.source = SteeringSource::Pwm;
+        assert_eq!(map_value(1.5, &c), 0.0);
+        assert_eq!(map_value(1.0, &c), -100.0);
+        assert_eq!(map_value(1.75, &c), 50.0);
+        assert_eq!(steering_class(-10.5, 10.0), 0);
+        assert_eq!(steering_class(10.0, 10.0), 1);
+        assert_eq!(steering_class(12.0, 10.0), 2);
+    }
+
+    #[test]
+    fn csv_intervals() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("i.csv");
+        std::fs::write(
+            &p,
+            "start_s,end_s,class,drive\n10,20,parking_lot,\n20,30.5,off_road,b\n",
+        )
+        .unwrap();
+        let cfg = EnvironmentConfig::default();
+        let iv = Intervals::load(&p, &cfg).unwrap();
+        assert_eq!(iv.class_at("a", 15_000_000_000), Some(1));
+        assert_eq!(iv.class_at("a", 25_000_000_000), None);
+        assert_eq!(iv.class_at("b", 25_000_000_000), Some(2));
+        assert_eq!(iv.class_at("b", 30_500_000_000), None);
+        std::fs::write(&p, "1,2,forest\n").unwrap();
+        let e = Intervals::load(&p, &cfg).err().unwrap().to_string();
+        assert!(
+            e.contains("line 1") && e.contains("forest") && e.contains("off_road"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,1394 @@
+//! `ugvdata build-dataset`: drive stores → aligned, labelled, normalised, sharded datasets.
+//!
+//! Two passes per drive. The plan pass reads only index columns (and assembles LiDAR scans
+//! to learn their times and completeness): it picks each sample's camera frame, steering
+//! value and class, and counts every dropped sample by reason. Rebalancing and the failure
+//! schedule need the whole training split, so they run between the passes. The write pass
+//! decodes only the frames that made it into a sample, in parallel batches whose results
+//! are written in sample order, so output is byte-identical on any thread count. Everything
+//! is written to a temporary directory that is renamed into place when complete.
+
+pub mod camera;
+pub mod config;
+pub mod labels;
+pub mod scans;
+pub mod schedule;
+pub mod shards;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_json::{json, Value};
+use ugv_algo::align::{choose, Miss};
+use ugv_algo::stats::Moments;
+use ugv_formats::write::npy::npy_f32;
+
+use crate::config::{ConfigError, PipelineConfig};
+use crate::fsutil::{publish, temp_sibling};
+use crate::store::reader::{Drive, StoreError};
+use camera::CameraIndex;
+use config::{
+    DatasetConfig, EnvironmentSource, Input, Label, RangeFormat, Rebalance, SplitBy, Trigger,
+};
+use labels::{Intervals, Regions, Steering, Track, STEERING_CLASSES};
+use schedule::Corruption;
+use shards::{OutFormat, ParquetRow, SampleRecord, ShardEntry, SplitShards};
+
+/// Schema id of `manifest.json`.
+pub const DATASET_SCHEMA: &str = "ugvdata/dataset/1";
+/// Samples decoded per parallel batch.
+const BATCH: usize = 64;
+
+/// What can stop a build.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// The pipeline file is unusable.
+    #[error(transparent)]
+    Pipeline(#[from] ConfigError),
+    /// A `[dataset]` value is invalid (the message names the key and what is allowed).
+    #[error("{0}")]
+    Config(String),
+    /// A drive cannot serve this recipe.
+    #[error("{path}: {detail}")]
+    Drive { path: PathBuf, detail: String },
+    /// A drive lacks a stream the recipe needs.
+    #[error("{path}: no `{role}` stream, which {needed}; the drive has: {have}")]
+    MissingRole {
+        path: PathBuf,
+        role: String,
+        needed: String,
+        have: String,
+    },
+    /// A label file is unusable.
+    #[error("{path}: {detail}")]
+    Labels { path: PathBuf, detail: String },
+    /// The drive store could not be read.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// A camera frame could not be decoded.
+    #[error("{path}: camera frame {frame} (table row {row}): {detail}")]
+    Frame {
+        path: PathBuf,
+        frame: usize,
+        row: usize,
+        detail: String,
+    },
+    /// File system trouble.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Writing a Parquet shard failed.
+    #[error("{path}: parquet: {detail}")]
+    Parquet { path: PathBuf, detail: String },
+    /// No sample survived.
+    #[error("no samples: {0}")]
+    Empty(String),
+    /// The output exists, built from other inputs.
+    #[error("{0}: already exists and was built from other inputs or settings (use --force to replace it)")]
+    Exists(PathBuf),
+}
+
+impl From<crate::store::blob::BlobError> for BuildError {
+    fn from(e: crate::store::blob::BlobError) -> Self {
+        BuildError::Store(StoreError::Blob(e))
+    }
+}
+
+/// A drive on the command line: its store directory and optional route tag (`DIR@ROUTE`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveSpec {
+    /// The drive store.
+    pub dir: PathBuf,
+    /// Route tag for `splits.by = "route"`.
+    pub route: Option<String>,
+}
+
+impl DriveSpec {
+    /// Parses `DIR` or `DIR@ROUTE`.
+    pub fn parse(s: &str) -> Self {
+        match s.rsplit_once('@') {
+            Some((d, r)) if !r.is_empty() && !r.contains('/') => DriveSpec {
+                dir: d.into(),
+                route: Some(r.into()),
+            },
+            _ => DriveSpec {
+                dir: s.into(),
+                route: None,
+            },
+        }
+    }
+}
+
+/// A build.
+#[derive(Debug, Clone)]
+pub struct BuildRequest {
+    /// The pipeline file.
+    pub pipeline: PathBuf,
+    /// Drives.
+    pub drives: Vec<DriveSpec>,
+    /// Dataset directory.
+    pub out: PathBuf,
+    /// Shard formats.
+    pub format: OutFormat,
+    /// Label file (GeoJSON regions or CSV intervals), overriding the config's.
+    pub labels: Option<PathBuf>,
+    /// Replace an existing dataset.
+    pub force: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// The `--json` summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct BuildOutcome {
+    /// Dataset directory.
+    pub out: String,
+    /// True when the existing dataset was up to date and nothing was written.
+    pub up_to_date: bool,
+    /// Samples written.
+    pub samples: u64,
+    /// Samples per split.
+    pub splits: BTreeMap<String, u64>,
+    /// Dropped samples by reason.
+    pub dropped: BTreeMap<String, u64>,
+    /// Shards written.
+    pub shards: Vec<ShardSummary>,
+    /// The manifest's `inputs_hash`.
+    pub inputs_hash: String,
+}
+
+/// One shard in the summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct ShardSummary {
+    /// File name in the dataset directory.
+    pub path: String,
+    /// Samples.
+    pub samples: u64,
+    /// sha256 of the file.
+    pub sha256: String,
+}
+
+struct DriveCtx {
+    drive: Drive,
+    name: String,
+    route: Option<String>,
+    split: String,
+    lidar: Option<String>,
+    camera: Option<(String, CameraIndex)>,
+    steering: Option<Steering>,
+    track: Option<Track>,
+    drive_json_sha256: String,
+    scans_seen: u64,
+    lidar_model: Option<String>,
+}
+
+#[derive(Debug, Clone)]
+struct Planned {
+    drive: usize,
+    key: String,
+    time_ns: i64,
+    scan: Option<u64>,
+    cam: Option<usize>,
+    skew_ns: Option<i64>,
+    steering: Option<f64>,
+    class: Option<usize>,
+    corruption: Vec<Corruption>,
+}
+
+/// Drop counters by reason, in a fixed order of names.
+#[derive(Default)]
+struct Drops(BTreeMap<String, u64>);
+
+impl Drops {
+    fn add(&mut self, reason: &str) {
+        *self.0.entry(reason.to_string()).or_default() += 1;
+    }
+}
+
+/// Characters of a drive name kept in sample keys (WebDataset splits keys at the first dot).
+fn key_safe(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BuildError + '_ {
+    move |source| BuildError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn pick_stream(
+    drive: &Drive,
+    role: &str,
+    named: Option<&str>,
+    needed: &str,
+    prefer_kind: Option<&str>,
+) -> Result<String, BuildError> {
+    if let Some(n) = named {
+        return match drive.manifest.streams.get(n) {
+            Some(s) if s.rows > 0 => Ok(n.to_string()),
+            _ => Err(BuildError::Drive {
+                path: drive.dir.clone(),
+                detail: format!(
+                    "no stream `{n}` with rows (streams: {})",
+                    drive
+                        .manifest
+                        .streams
+                        .keys()
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            }),
+        };
+    }
+    let found = drive.streams_with_role(role);
+    if let Some(k) = prefer_kind {
+        if let Some((n, _)) = found.iter().find(|(_, s)| s.kind == k) {
+            return Ok(n.to_string());
+        }
+    }
+    match found.first() {
+        Some((n, _)) => Ok(n.to_string()),
+        None => Err(BuildError::MissingRole {
+            path: drive.dir.clone(),
+            role: role.into(),
+            needed: needed.into(),
+            have: drive
+                .manifest
+                .streams
+                .iter()
+                .map(|(n, s)| format!("{n} ({})", s.topic))
+                .collect::<Vec<_>>()
+                .join(", "),
+        }),
+    }
+}
+
+enum LabelSource {
+    None,
+    Regions(Regions),
+    Intervals(Intervals),
+}
+
+impl LabelSource {
+    fn sha256(&self) -> Option<&str> {
+        match self {
+            LabelSource::None => None,
+            LabelSource::Regions(r) => Some(&r.sha256),
+            LabelSource::Intervals(i) => Some(&i.sha256),
+        }
+    }
+}
+
+/// Runs a build.
+pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
+    let pipeline = PipelineConfig::load(&req.pipeline)?;
+    let cfg = DatasetConfig::from_value(pipeline.other.get("dataset"))
+        .map_err(|d| BuildError::Config(format!("{}: {d}", req.pipeline.display())))?;
+    if req.drives.is_empty() {
+        return Err(BuildError::Config(
+            "no drives given (--drives DIR[@ROUTE]...)".into(),
+        ));
+    }
+    let label_source = if cfg.labels.contains(&Label::Environment) {
+        let path = labels::label_path(req.labels.as_deref(), cfg.environment.path.as_deref(), &req.pipeline)
+            .ok_or_else(|| BuildError::Config(format!(
+                "{}: [dataset.environment] path: environment labels need a GeoJSON or CSV file (set path, or pass --labels FILE)",
+                req.pipeline.display()
+            )))?;
+        match cfg.environment.source {
+            EnvironmentSource::Geojson => {
+                LabelSource::Regions(Regions::load(&path, &cfg.environment)?)
+            }
+            EnvironmentSource::Csv => {
+                LabelSource::Intervals(Intervals::load(&path, &cfg.environment)?)
+            }
+        }
+    } else {
+        LabelSource::None
+    };
+
+    let mut ctxs = open_drives(req, &cfg, &label_source)?;
+    let inputs_hash = inputs_hash(&cfg, &ctxs, &label_source, req.format);
+    if req.out.exists() && !req.force {
+        if let Some(o) = up_to_date(&req.out, &inputs_hash) {
+            return Ok(o);
+        }
+        return Err(BuildError::Exists(req.out.clone()));
+    }
+
+    // Plan pass.
+    let mut drops = Drops::default();
+    let mut plan: Vec<Planned> = Vec::new();
+    for (i, ctx) in ctxs.iter_mut().enumerate() {
+        plan_drive(i, ctx, &cfg, &label_source, &mut drops, &mut plan)?;
+    }
+    let balance_before = balance(&plan, &ctxs, &cfg);
+    rebalance(&mut plan, &ctxs, &cfg, &mut drops);
+    if plan.is_empty() {
+        return Err(BuildError::Empty(format!(
+            "every candidate sample was dropped ({}); check the alignment and label settings",
+            if drops.0.is_empty() {
+                "no scans or frames".to_string()
+            } else {
+                drops
+                    .0
+                    .iter()
+                    .map(|(k, v)| format!("{k}: {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        )));
+    }
+    let schedule_applies =
+        cfg.inputs.contains(&Input::Camera) && cfg.inputs.contains(&Input::Range);
+    if schedule_applies {
+        assign_schedule(&mut plan, &ctxs, &cfg);
+    }
+
+    let tmp = temp_sibling(&req.out, "tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    let result = write_all(req, &cfg, &pipeline, &ctxs, &plan, &tmp).and_then(|w| {
+        finish(
+            req,
+            &cfg,
+            &pipeline,
+            &ctxs,
+            &plan,
+            w,
+            drops,
+            balance_before,
+            &label_source,
+            &inputs_hash,
+            &tmp,
+            schedule_applies,
+        )
+    });
+    match result {
+        Ok(outcome) => {
+            publish(&tmp, &req.out).map_err(|(path, source)| BuildError::Io { path, source })?;
+            Ok(outcome)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn open_drives(
+    req: &BuildRequest,
+    cfg: &DatasetConfig,
+    label_source: &LabelSource,
+) -> Result<Vec<DriveCtx>, BuildError> {
+    let mut ctxs = Vec::new();
+    for spec in &req.drives {
+        let drive = Drive::open(&spec.dir)?;
+        let base = spec
+            .dir
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "drive".into());
+        let name = key_safe(&base);
+        let split = match cfg.splits.by {
+            SplitBy::Drive => cfg.splits.assign.get(&name).or(cfg.splits.assign.get(&base)).cloned(),
+            SplitBy::Route => {
+                let r = spec.route.as_ref().ok_or_else(|| BuildError::Config(format!(
+                    "{}: [dataset.splits] by = \"route\" needs a route tag per drive: --drives {}@ROUTE",
+                    spec.dir.display(),
+                    spec.dir.display()
+                )))?;
+                cfg.splits.assign.get(r).cloned()
+            }
+        }
+        .or_else(|| (!cfg.splits.default.is_empty()).then(|| cfg.splits.default.clone()))
+        .ok_or_else(|| BuildError::Config(format!(
+            "{}: [dataset.splits] assign has no split for this drive ({}) and default is empty",
+            spec.dir.display(),
+            match cfg.splits.by {
+                SplitBy::Drive => format!("drive `{name}`"),
+                SplitBy::Route => format!("route `{}`", spec.route.as_deref().unwrap_or("")),
+            }
+        )))?;
+        let dj = drive.dir.join("drive.json");
+        let drive_json_sha256 = crate::hash::sha256_file(&dj).map_err(io_err(&dj))?.1;
+        let lidar = (cfg.trigger == Trigger::Lidar || cfg.inputs.contains(&Input::Range))
+            .then(|| {
+                pick_stream(
+                    &drive,
+                    "lidar",
+                    cfg.lidar.stream.as_deref(),
+                    "LiDAR-triggered samples and range images need",
+                    None,
+                )
+            })
+            .transpose()?;
+        let camera = if cfg.inputs.contains(&Input::Camera) {
+            let n = pick_stream(
+                &drive,
+                "camera",
+                cfg.camera.stream.as_deref(),
+                "the camera input needs",
+                Some("compressed_image"),
+            )?;
+            let idx = CameraIndex::load(&drive, &drive.manifest.streams[&n], cfg.camera.clock)?;
+            Some((n, idx))
+        } else {
+            None
+        };
+        let steering = if cfg.labels.contains(&Label::Steering) {
+            let n = pick_stream(
+                &drive,
+                "steering",
+                cfg.steering.stream.as_deref(),
+                "steering labels need",
+                None,
+            )?;
+            Some(Steering::load(
+                &drive,
+                &drive.manifest.streams[&n],
+                &cfg.steering,
+            )?)
+        } else {
+            None
+        };
+        let track = if matches!(label_source, LabelSource::Regions(_)) {
+            let n = pick_stream(
+                &drive,
+                "ground_truth",
+                cfg.environment.stream.as_deref(),
+                "region labels (point-in-polygon of the ground-truth pose) need",
+                None,
+            )?;
+            Some(Track::load(
+                &drive,
+                &drive.manifest.streams[&n],
+                &cfg.environment,
+            )?)
+        } else {
+            None
+        };
+        ctxs.push(DriveCtx {
+            drive,
+            name,
+            route: spec.route.clone(),
+            split,
+            lidar,
+            camera,
+            steering,
+            track,
+            drive_json_sha256,
+            scans_seen: 0,
+            lidar_model: None,
+        });
+    }
+    ctxs.sort_by(|a, b| a.name.cmp(&b.name));
+    for w in ctxs.windows(2) {
+        if w[0].name == w[1].name {
+            return Err(BuildError::Config(format!(
+                "two drives are named `{}` ({} and {}): sample keys would collide; rename one directory",
+                w[0].name,
+                w[0].drive.dir.display(),
+                w[1].drive.dir.display()
+            )));
+        }
+    }
+    Ok(ctxs)
+}
+
+fn inputs_hash(
+    cfg: &DatasetConfig,
+    ctxs: &[DriveCtx],
+    labels: &LabelSource,
+    format: OutFormat,
+) -> String {
+    let v = json!({
+        "tool": env!("CARGO_PKG_VERSION"),
+        "config": cfg,
+        "format": format,
+        "labels_sha256": labels.sha256(),
+        "drives": ctxs.iter().map(|c| json!({"name": c.name, "route": c.route, "drive_json_sha256": c.drive_json_sha256})).collect::<Vec<_>>(),
+    });
+    schedule::rank_hash(&v.to_string())
+}
+
+fn up_to_date(out: &Path, inputs_hash: &str) -> Option<BuildOutcome> {
+    let text = std::fs::read_to_string(out.join("manifest.json")).ok()?;
+    let m: Value = serde_json::from_str(&text).ok()?;
+    if m.get("inputs_hash")?.as_str()? != inputs_hash {
+        return None;
+    }
+    // Every shard must still be there with its size; `ugvdata verify` checks the hashes.
+    let shards = m.get("shards")?.as_array()?;
+    for s in shards {
+        let p = out.join(s.get("path")?.as_str()?);
+        if std::fs::metadata(&p).ok()?.len() != s.get("bytes")?.as_u64()? {
+            return None;
+        }
+    }
+    let counts = |k: &str| -> BTreeMap<String, u64> {
+        m.get(k)
+            .and_then(|v| v.as_object())
+            .map(|o| {
+                o.iter()
+                    .map(|(k, v)| {
+                        (
+                            k.clone(),
+                            v.get("samples")
+                                .and_then(|s| s.as_u64())
+                                .or(v.as_u64())
+                                .unwrap_or(0),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    Some(BuildOutcome {
+        out: out.display().to_string(),
+        up_to_date: true,
+        samples: m.get("samples")?.as_u64()?,
+        splits: counts("splits"),
+        dropped: counts("dropped"),
+        shards: shards
+            .iter()
+            .filter_map(|s| {
+                Some(ShardSummary {
+                    path: s.get("path")?.as_str()?.to_string(),
+                    samples: s.get("samples")?.as_u64()?,
+                    sha256: s.get("sha256")?.as_str()?.to_string(),
+                })
+            })
+            .collect(),
+        inputs_hash: inputs_hash.to_string(),
+    })
+}
+
+fn label_sample(
+    ctx: &DriveCtx,
+    cfg: &DatasetConfig,
+    labels: &LabelSource,
+    t: i64,
+    drops: &mut Drops,
+) -> Option<(Option<f64>, Option<usize>)> {
+    let steering = match &ctx.steering {
+        Some(s) => match s.at(t) {
+            Ok(v) => Some(v),
+            Err(Miss::NoSample) => {
+                drops.add("no_steering");
+                return None;
+            }
+            Err(Miss::Stale) => {
+                drops.add("stale_steering");
+                return None;
+            }
+        },
+        None => None,
+    };
+    let class = match labels {
+        LabelSource::None => None,
+        LabelSource::Regions(r) => {
+            let Some((x, y)) = ctx.track.as_ref().and_then(|tr| tr.at(t)) else {
+                drops.add("no_pose");
+                return None;
+            };
+            match r.class_at(x, y) {
+                Some(c) => Some(c),
+                None => {
+                    drops.add("unlabelled");
+                    return None;
+                }
+            }
+        }
+        LabelSource::Intervals(iv) => match iv.class_at(&ctx.name, t) {
+            Some(c) => Some(c),
+            None => {
+                drops.add("unlabelled");
+                return None;
+            }
+        },
+    };
+    let _ = cfg;
+    Some((steering, class))
+}
+
+fn plan_drive(
+    di: usize,
+    ctx: &mut DriveCtx,
+    cfg: &DatasetConfig,
+    labels: &LabelSource,
+    drops: &mut Drops,
+    plan: &mut Vec<Planned>,
+) -> Result<(), BuildError> {
+    let max_skew = (cfg.camera.max_skew_ms * 1e6).round() as i64;
+    match cfg.trigger {
+        Trigger::Lidar => {
+            let stream =
+                &ctx.drive.manifest.streams[ctx.lidar.as_ref().expect("lidar stream picked")];
+            let mut src = scans::ScanSource::new(&ctx.drive, stream, &cfg.lidar)?;
+            let mut seen = 0;
+            while let Some(item) = src.next_scan()? {
+                seen += 1;
+                let t = item.time_ns;
+                if cfg.lidar.drop_incomplete && !item.scan.meta.complete {
+                    drops.add("incomplete_scan");
+                    continue;
+                }
+                let (cam, skew_ns) = match &ctx.camera {
+                    Some((_, idx)) => match choose(&idx.times, t, cfg.camera.policy) {
+                        None => {
+                            drops.add("no_camera");
+                            continue;
+                        }
+                        Some(i) => {
+                            let skew = idx.times[i] - t;
+                            if skew.unsigned_abs() > max_skew as u64 {
+                                drops.add("camera_skew");
+                                continue;
+                            }
+                            (Some(i), Some(skew))
+                        }
+                    },
+                    None => (None, None),
+                };
+                let Some((steering, class)) = label_sample(ctx, cfg, labels, t, drops) else {
+                    continue;
+                };
+                plan.push(Planned {
+                    drive: di,
+                    key: format!("{}-{:06}", ctx.name, item.scan.meta.index),
+                    time_ns: t,
+                    scan: Some(item.scan.meta.index),
+                    cam,
+                    skew_ns,
+                    steering,
+                    class,
+                    corruption: Vec::new(),
+                });
+            }
+            ctx.scans_seen = seen;
+            ctx.lidar_model = src.model.clone();
+        }
+        Trigger::Camera => {
+            let (_, idx) = ctx.camera.as_ref().expect("camera stream picked");
+            let every = (cfg.camera.every_s * 1e9).round() as i64;
+            let mut last: Option<i64> = None;
+            for (i, &t) in idx.times.iter().enumerate() {
+                if last.is_some_and(|l| t - l < every) {
+                    continue;
+                }
+                let Some((steering, class)) = label_sample(ctx, cfg, labels, t, drops) else {
+                    continue;
+                };
+                last = Some(t);
+                plan.push(Planned {
+                    drive: di,
+                    key: format!("{}-{i:06}", ctx.name),
+                    time_ns: t,
+                    scan: None,
+                    cam: Some(i),
+                    skew_ns: None,
+                    steering,
+                    class,
+                    corruption: Vec::new(),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Class of a sample for balance: steering class, else environment class.
+fn balance_class(p: &Planned, cfg: &DatasetConfig) -> Option<usize> {
+    if let Some(s) = p.steering {
+        return Some(labels::steering_class(s, cfg.steering.straight_threshold));
+    }
+    p.class
+}
+
+/// Per split: steering class counts and environment class counts.
+fn balance(plan: &[Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) -> BTreeMap<String, Value> {
+    type Counts<'a> = BTreeMap<&'a str, u64>;
+    let mut out: BTreeMap<String, (Counts, Counts)> = BTreeMap::new();
+    for p in plan {
+        let e = out.entry(ctxs[p.drive].split.clone()).or_default();
+        if let Some(s) = p.steering {
+            *e.0.entry(
+                STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)],
+            )
+            .or_default() += 1;
+        }
+        if let Some(c) = p.class {
+            *e.1.entry(cfg.environment.classes[c].as_str()).or_default() += 1;
+        }
+    }
+    out.into_iter()
+        .map(|(k, (s, c))| (k, json!({"steering": s, "classes": c})))
+        .collect()
+}
+
+fn rebalance(plan: &mut Vec<Planned>, ctxs: &[DriveCtx], cfg: &DatasetConfig, drops: &mut Drops) {
+    if cfg.steering.rebalance != Rebalance::Downsample || !cfg.labels.contains(&Label::Steering) {
+        return;
+    }
+    let train: Vec<usize> = (0..plan.len())
+        .filter(|&i| ctxs[plan[i].drive].split == cfg.splits.train)
+        .collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key.clone()).collect();
+    let classes: Vec<usize> = train
+        .iter()
+        .map(|&i| balance_class(&plan[i], cfg).unwrap_or(1))
+        .collect();
+    let mut counts = BTreeMap::<usize, usize>::new();
+    for &c in &classes {
+        *counts.entry(c).or_default() += 1;
+    }
+    let Some(&smallest) = counts.values().min() else {
+        return;
+    };
+    let cap = ((smallest as f64) * cfg.steering.max_ratio).floor() as usize;
+    let keep = schedule::downsample(&keys, &classes, cfg.seed, cap);
+    let mut drop_idx = vec![false; plan.len()];
+    for (j, &i) in train.iter().enumerate() {
+        if !keep[j] {
+            drop_idx[i] = true;
+            drops.add("rebalanced");
+        }
+    }
+    let mut i = 0;
+    plan.retain(|_| {
+        i += 1;
+        !drop_idx[i - 1]
+    });
+}
+
+fn assign_schedule(plan: &mut [Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) {
+    let train: Vec<usize> = (0..plan.len())
+        .filter(|&i| ctxs[plan[i].drive].split == cfg.splits.train)
+        .collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key.clone()).collect();
+    for epoch in 0..cfg.failures.epochs {
+        let s = schedule::epoch_schedule(
+            &keys,
+            cfg.seed,
+            epoch,
+            cfg.failures.fraction,
+            cfg.failures.camera_share,
+        );
+        for (j, &i) in train.iter().enumerate() {
+            plan[i].corruption.push(s[j]);
+        }
+    }
+}
+
+/// One sample's work for the parallel part of the write pass.
+struct Job<'p> {
+    p: &'p Planned,
+    jpeg: Option<Vec<u8>>,
+    range: Option<ugv_algo::lidar::RangeImage>,
+    points: usize,
+}
+
+struct Made {
+    rec: SampleRecord,
+    moments: Vec<Moments>,
+}
+
+/// The `.json` member of a sample.
+#[derive(Serialize)]
+struct SampleJson<'a> {
+    key: &'a str,
+    drive: &'a str,
+    route: Option<&'a str>,
+    split: &'a str,
+    time_ns: i64,
+    lidar_time_ns: Option<i64>,
+    lidar_scan: Option<u64>,
+    lidar_points: Option<usize>,
+    camera_time_ns: Option<i64>,
+    camera_frame: Option<usize>,
+    skew_ms: Option<f64>,
+    steering: Option<f64>,
+    steering_class: Option<&'a str>,
+    class: Option<&'a str>,
+    class_index: Option<usize>,
+    corruption: Vec<&'static str>,
+}
+
+struct Written {
+    shards: Vec<ShardEntry>,
+    channels: Vec<(String, Moments)>,
+    skews: Vec<i64>,
+    range_shape: Option<[usize; 3]>,
+    index: Vec<(String, String, String)>,
+}
+
+fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<Made, BuildError> {
+    let p = job.p;
+    let mut members: Vec<(&'static str, Vec<u8>)> = Vec::new();
+    let mut moments = Vec::new();
+    let mut row = ParquetRow {
+        key: p.key.clone(),
+        drive: ctx.name.clone(),
+        route: ctx.route.clone(),
+        lidar_time_ns: p.scan.map(|_| p.time_ns),
+        lidar_scan: p.scan.map(|s| s as i64),
+        camera_time_ns: None,
+        camera_frame: None,
+        skew_ns: p.skew_ns,
+        steering: p.steering,
+        steering_class: p.steering.map(|s| {
+            STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)].to_string()
+        }),
+        class: p.class.map(|c| cfg.environment.classes[c].clone()),
+        class_index: p.class.map(|c| c as i64),
+        corruption: p.corruption.iter().map(|c| c.name().to_string()).collect(),
+        rgb: None,
+        range: None,
+    };
+    let mut camera_frame = None;
+    let mut camera_time = None;
+    if let (Some(ci), Some(bytes), Some((_, idx))) = (p.cam, &job.jpeg, &ctx.camera) {
+        let (w, h) = (cfg.camera.width, cfg.camera.height);
+        let px =
+            camera::prepare(bytes, &idx.kinds[ci], w, h).map_err(|detail| BuildError::Frame {
+                path: ctx.drive.dir.clone(),
+                frame: ci,
+                row: idx.rows[ci],
+                detail,
+            })?;
+        if train {
+            for c in 0..3 {
+                moments.push(Moments::of(px.iter().skip(c).step_by(3).map(|&v| v as f64)));
+            }
+        }
+        members.push(("rgb.png", camera::png_rgb(&px, w, h)));
+        camera_frame = Some(idx.rows[ci]);
+        camera_time = Some(idx.times[ci]);
+        row.rgb = Some(px);
+    }
+    row.camera_time_ns = camera_time;
+    row.camera_frame = camera_frame.map(|f| f as i64);
+    if let Some(img) = &job.range {
+        if train {
+            moments.push(Moments::of(
+                img.range_m.iter().filter(|&&r| r > 0.0).map(|&r| r as f64),
+            ));
+            if cfg.lidar.intensity {
+                moments.push(Moments::of(
+                    img.range_m
+                        .iter()
+                        .zip(&img.intensity)
+                        .filter(|(r, _)| **r > 0.0)
+                        .map(|(_, &i)| i as f64),
+                ));
+            }
+        }
+        let mut vals = img.range_m.clone();
+        let channels = if cfg.lidar.intensity {
+            vals.extend_from_slice(&img.intensity);
+            2
+        } else {
+            1
+        };
+        let shape = [channels, img.rows, img.columns];
+        let npy = npy_f32(&shape, &vals);
+        let hdr = npy.len() - vals.len() * 4;
+        row.range = Some(npy[hdr..].to_vec());
+        match cfg.lidar.range_format {
+            RangeFormat::Npy => members.push(("range.npy", npy)),
+            RangeFormat::Png16 => {
+                members.push((
+                    "range.png",
+                    camera::png_gray16(&img.to_u16(), img.columns as u32, img.rows as u32),
+                ));
+                if cfg.lidar.intensity {
+                    let iv: Vec<u16> = img
+                        .intensity
+                        .iter()
+                        .map(|&i| i.round().clamp(0.0, 65535.0) as u16)
+                        .collect();
+                    members.push((
+                        "intensity.png",
+                        camera::png_gray16(&iv, img.columns as u32, img.rows as u32),
+                    ));
+                }
+            }
+        }
+    }
+    let sj = SampleJson {
+        key: &p.key,
+        drive: &ctx.name,
+        route: ctx.route.as_deref(),
+        split: &ctx.split,
+        time_ns: p.time_ns,
+        lidar_time_ns: p.scan.map(|_| p.time_ns),
+        lidar_scan: p.scan,
+        lidar_points: p.scan.map(|_| job.points),
+        camera_time_ns: camera_time,
+        camera_frame,
+        skew_ms: p.skew_ns.map(|s| s as f64 / 1e6),
+        steering: p.steering,
+        steering_class: p
+            .steering
+            .map(|s| STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)]),
+        class: p.class.map(|c| cfg.environment.classes[c].as_str()),
+        class_index: p.class,
+        corruption: p.corruption.iter().map(|c| c.name()).collect(),
+    };
+    let mut js = serde_json::to_vec(&sj).expect("sample json");
+    js.push(b'\n');
+    members.push(("json", js));
+    Ok(Made {
+        rec: SampleRecord {
+            key: p.key.clone(),
+            members,
+            row,
+        },
+        moments,
+    })
+}
+
+fn write_all(
+    req: &BuildRequest,
+    cfg: &DatasetConfig,
+    _pipeline: &PipelineConfig,
+    ctxs: &[DriveCtx],
+    plan: &[Planned],
+    tmp: &Path,
+) -> Result<Written, BuildError> {
+    let bar = if req.progress {
+        indicatif::ProgressBar::new(plan.len() as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} build-dataset [{bar:30}] {pos}/{len} samples {per_sec} eta {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        )
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut splits: BTreeMap<String, SplitShards> = BTreeMap::new();
+    let target = (cfg.shards.target_mb * 1e6) as u64;
+    let mut channels: Vec<Moments> = Vec::new();
+    let mut skews = Vec::new();
+    let mut index = Vec::new();
+    let mut range_shape = None;
+    let mut start = 0;
+    while start < plan.len() {
+        let di = plan[start].drive;
+        let end = start + plan[start..].iter().take_while(|p| p.drive == di).count();
+        let ctx = &ctxs[di];
+        let items = &plan[start..end];
+        let train = ctx.split == cfg.splits.train;
+        let shards = splits.entry(ctx.split.clone()).or_insert_with(|| {
+            SplitShards::new(tmp, &ctx.split, req.format, target, cfg.shards.max_samples)
+        });
+        let mut cam_blobs = match &ctx.camera {
+            Some((n, _)) => Some(ctx.drive.blobs(&ctx.drive.manifest.streams[n])?),
+            None => None,
+        };
+        let mut src = match (&ctx.lidar, cfg.inputs.contains(&Input::Range)) {
+            (Some(n), true) => Some(scans::ScanSource::new(
+                &ctx.drive,
+                &ctx.drive.manifest.streams[n],
+                &cfg.lidar,
+            )?),
+            _ => None,
+        };
+        let mut image_cfg = None;
+        let mut next = 0;
+        while next < items.len() {
+            let batch_end = (next + BATCH).min(items.len());
+            let mut jobs = Vec::with_capacity(batch_end - next);
+            for p in &items[next..batch_end] {
+                let jpeg = match (p.cam, &ctx.camera, cam_blobs.as_mut()) {
+                    (Some(ci), Some((_, idx)), Some(b)) => Some(b.get(idx.blobs[ci])?.to_vec()),
+                    _ => None,
+                };
+                let (mut range, mut points) = (None, 0);
+                if let (Some(src), Some(want)) = (src.as_mut(), p.scan) {
+                    loop {
+                        let Some(item) = src.next_scan()? else {
+                            return Err(BuildError::Drive {
+                                path: ctx.drive.dir.clone(),
+                                detail: format!("LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"),
+                            });
+                        };
+                        if item.scan.meta.index < want {
+                            continue;
+                        }
+                        if item.scan.meta.index > want {
+                            return Err(BuildError::Drive {
+                                path: ctx.drive.dir.clone(),
+                                detail: format!("LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"),
+                            });
+                        }
+                        if image_cfg.is_none() {
+                            let elev = src.ring_elevations_deg().expect("a scan came out");
+                            image_cfg = Some(scans::image_config(&cfg.lidar, elev)?);
+                        }
+                        let ic = image_cfg.as_ref().expect("set above");
+                        points = item.scan.points.len();
+                        range = Some(scans::range_image(&item.scan, ic)?);
+                        break;
+                    }
+                }
+                jobs.push(Job {
+                    p,
+                    jpeg,
+                    range,
+                    points,
+                });
+            }
+            let made: Vec<Result<Made, BuildError>> =
+                jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
+            for m in made {
+                let m = m?;
+                if train {
+                    if channels.is_empty() {
+                        channels = vec![Moments::default(); m.moments.len()];
+                    }
+                    for (a, b) in channels.iter_mut().zip(&m.moments) {
+                        a.merge(b);
+                    }
+                }
+                if let Some(r) = &m.rec.row.range {
+                    let c = if cfg.lidar.intensity { 2 } else { 1 };
+                    let rows = r.len() / 4 / c / cfg.lidar.columns;
+                    range_shape = Some([c, rows, cfg.lidar.columns]);
+                }
+                let before = shards.done.len();
+                index.push((m.rec.key.clone(), ctx.split.clone(), String::new()));
+                shards.push(m.rec)?;
+                let _ = before;
+                bar.inc(1);
+            }
+            for p in &items[next..batch_end] {
+                if let Some(s) = p.skew_ns {
+                    skews.push(s);
+                }
+            }
+            next = batch_end;
+        }
+        start = end;
+    }
+    let mut all = Vec::new();
+    for (_, mut s) in splits {
+        s.close()?;
+        all.extend(s.done);
+    }
+    bar.finish_and_clear();
+    let mut names = Vec::new();
+    if cfg.inputs.contains(&Input::Camera) {
+        names.extend(["rgb_r", "rgb_g", "rgb_b"].map(String::from));
+    }
+    if cfg.inputs.contains(&Input::Range) {
+        names.push("range".into());
+        if cfg.lidar.intensity {
+            names.push("intensity".into());
+        }
+    }
+    if channels.is_empty() {
+        channels = vec![Moments::default(); names.len()];
+    }
+    // Which shard holds each sample: walk the shards' key ranges in order.
+    let tar_or_pq: Vec<&ShardEntry> = {
+        let first_fmt = all.first().map(|s| s.format);
+        all.iter().filter(|s| Some(s.format) == first_fmt).collect()
+    };
+    let mut by_split: BTreeMap<&str, Vec<&ShardEntry>> = BTreeMap::new();
+    for s in tar_or_pq {
+        by_split.entry(s.split.as_str()).or_default().push(s);
+    }
+    let mut pos: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for (key, split, shard) in index.iter_mut() {
+        let list = &by_split[split.as_str()];
+        let (si, n) = pos.entry(split.clone()).or_insert((0, 0));
+        while *n >= list[*si].samples {
+            *si += 1;
+            *n = 0;
+        }
+        *shard = list[*si]
+            .path
+            .trim_end_matches(".tar")
+            .trim_end_matches(".parquet")
+            .to_string();
+        *n += 1;
+        let _ = key;
+    }
+    Ok(Written {
+        shards: all,
+        channels: names.into_iter().zip(channels).collect(),
+        skews,
+        range_shape,
+        index,
+    })
+}
+
+fn moments_json(m: &Moments) -> Value {
+    json!({"count": m.count, "mean": m.mean, "std": m.std(), "min": if m.count > 0 { json!(m.min) } else { Value::Null }, "max": if m.count > 0 { json!(m.max) } else { Value::Null }})
+}
+
+fn skew_stats(skews: &[i64]) -> Value {
+    if skews.is_empty() {
+        return Value::Null;
+    }
+    let mut ms: Vec<f64> = skews.iter().map(|&s| s as f64 / 1e6).collect();
+    let m = Moments::of(ms.iter().copied());
+    ms.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| ms[(((ms.len() - 1) as f64) * p).round() as usize];
+    // Histogram of |skew| in 5 ms bins up to the largest.
+    let mut hist: BTreeMap<String, u64> = BTreeMap::new();
+    for v in &ms {
+        let b = (v.abs() / 5.0).floor() as u64 * 5;
+        *hist.entry(format!("{b:03}-{:03}", b + 5)).or_default() += 1;
+    }
+    json!({"count": m.count, "mean_ms": m.mean, "std_ms": m.std(), "min_ms": m.min, "p50_ms": q(0.5), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": m.max, "abs_histogram_ms": hist})
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    req: &BuildRequest,
+    cfg: &DatasetConfig,
+    pipeline: &PipelineConfig,
+    ctxs: &[DriveCtx],
+    plan: &[Planned],
+    w: Written,
+    drops: Drops,
+    balance_before: BTreeMap<String, Value>,
+    labels: &LabelSource,
+    inputs_hash: &str,
+    tmp: &Path,
+    schedule_applies: bool,
+) -> Result<BuildOutcome, BuildError> {
+    let mut split_counts: BTreeMap<String, u64> = BTreeMap::new();
+    for p in plan {
+        *split_counts.entry(ctxs[p.drive].split.clone()).or_default() += 1;
+    }
+    let balance_after = balance(plan, ctxs, cfg);
+    let channels: serde_json::Map<String, Value> = w
+        .channels
+        .iter()
+        .map(|(n, m)| (n.clone(), moments_json(m)))
+        .collect();
+    let normalisation = json!({
+        "split": cfg.splits.train,
+        "rule": "per channel over every training sample after resizing: rgb_* over all pixels in 0–255 units of the uint8 image; range (and intensity) over cells with a return (range > 0); population std (numpy ddof=0); computed per sample and merged with the parallel-variance formula",
+        "channels": channels,
+    });
+    // Index of samples (the manifest's per-sample record), as Parquet beside the shards.
+    let index_path = tmp.join("index.parquet");
+    let (index_bytes, index_sha) = write_index(&index_path, plan, ctxs, &w.index)?;
+    let mut per_epoch = Vec::new();
+    if schedule_applies {
+        for e in 0..cfg.failures.epochs as usize {
+            let mut c = BTreeMap::<&str, u64>::new();
+            for p in plan
+                .iter()
+                .filter(|p| ctxs[p.drive].split == cfg.splits.train)
+            {
+                *c.entry(p.corruption[e].name()).or_default() += 1;
+            }
+            per_epoch.push(c);
+        }
+    }
+    let rgb_shape = [cfg.camera.height, cfg.camera.width, 3];
+    let mut members = serde_json::Map::new();
+    if cfg.inputs.contains(&Input::Camera) {
+        members.insert("rgb.png".into(), json!(format!("RGB8 PNG, {} wide × {} high, stored height × width × 3 (the network's 3×{}×{} is its transpose); decoded with zune-jpeg, resized with Pillow-exact BILINEAR", cfg.camera.width, cfg.camera.height, cfg.camera.height, cfg.camera.width)));
+    }
+    if let Some(shape) = w.range_shape {
+        match cfg.lidar.range_format {
+            RangeFormat::Npy => members.insert("range.npy".into(), json!(format!("float32 {:?} (channels: range m{}; 0 = no return); rows = rings, row 0 = highest; column 0 = +{}° (left); schemas/range-image-encoding.md", shape, if cfg.lidar.intensity { ", intensity" } else { "" }, cfg.lidar.half_fov_deg))),
+            RangeFormat::Png16 => {
+                if cfg.lidar.intensity {
+                    members.insert("intensity.png".into(), json!("16-bit grayscale PNG, the reflectivity byte 0–255 of the kept return"));
+                }
+                members.insert("range.png".into(), json!("16-bit grayscale PNG, 4 mm per count, 0 = no return (schemas/range-image-encoding.md)"))
+            }
+        };
+    }
+    members.insert("json".into(), json!("labels and times: key, drive, route, split, time_ns, lidar_time_ns, lidar_scan, lidar_points, camera_time_ns, camera_frame, skew_ms, steering, steering_class, class, class_index, corruption[epoch]"));
+    let manifest = json!({
+        "schema": DATASET_SCHEMA,
+        "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
+        "inputs_hash": inputs_hash,
+        "pipeline": {"name": pipeline.name, "description": pipeline.description, "config": cfg, "config_sha256": schedule::rank_hash(&serde_json::to_string(cfg).expect("config json"))},
+        "labels_sha256": labels.sha256(),
+        "drives": ctxs.iter().map(|c| json!({
+            "name": c.name,
+            "route": c.route,
+            "split": c.split,
+            "inputs_hash": c.drive.manifest.inputs_hash,
+            "drive_json_sha256": c.drive_json_sha256,
+            "lossy": c.drive.manifest.lossy,
+            "lidar_model": c.lidar_model,
+            "scans_seen": c.scans_seen,
+            "camera_frames": c.camera.as_ref().map(|(_, i)| i.times.len()),
+            "samples": plan.iter().filter(|p| ctxs[p.drive].name == c.name).count(),
+            "sources": c.drive.manifest.sources.iter().map(|s| json!({"path": Path::new(&s.path).file_name().map(|n| n.to_string_lossy().into_owned()), "format": s.format, "files": s.files})).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "samples": plan.len(),
+        "splits": split_counts.iter().map(|(k, v)| (k.clone(), json!({"samples": v, "balance": balance_after.get(k)}))).collect::<serde_json::Map<_, _>>(),
+        "sample_format": {
+            "key": "<drive>-<scan or frame number, 6 digits>",
+            "inputs": cfg.inputs,
+            "labels": cfg.labels,
+            "rgb_shape_hwc": if cfg.inputs.contains(&Input::Camera) { json!(rgb_shape) } else { Value::Null },
+            "range_shape": w.range_shape,
+            "tar_members": members,
+            "parquet_columns": "key, drive, route, split, lidar_time_ns, lidar_scan, camera_time_ns, camera_frame, skew_ns, steering, steering_class, class, class_index, corruption (list per epoch), rgb (binary uint8 H×W×3), range (binary float32 LE, range_shape)",
+            "steering": "[-100, 100], negative = left",
+            "classes": if cfg.labels.contains(&Label::Environment) { json!(cfg.environment.classes) } else { Value::Null },
+        },
+        "shards": w.shards,
+        "sample_index": {"path": "index.parquet", "bytes": index_bytes, "sha256": index_sha, "columns": "key, split, shard, drive, time_ns, lidar_time_ns, camera_time_ns, skew_ns, steering, class"},
+        "normalisation": normalisation,
+        "balance": {"threshold": cfg.steering.straight_threshold, "before_rebalancing": balance_before, "after": balance_after, "rebalance": cfg.steering.rebalance},
+        "skew": skew_stats(&w.skews),
+        "dropped": drops.0,
+        "failure_schedule": if schedule_applies { json!({
+            "split": cfg.splits.train,
+            "fraction": cfg.failures.fraction,
+            "camera_share": cfg.failures.camera_share,
+            "epochs": cfg.failures.epochs,
+            "seed": cfg.seed,
+            "rule": "per epoch e: rank the training keys by sha256(f\"{seed}:{e}:{key}\").hexdigest() (ties by key); of n samples the first c = floor(n*fraction + 0.5) are corrupted, the first floor(c*camera_share + 0.5) of those with the camera zeroed ('camera'), the rest with the LiDAR zeroed ('lidar'); samples[\"corruption\"][e] stores it; epochs beyond `epochs` reuse the rule",
+            "per_epoch": per_epoch,
+        }) } else { Value::Null },
+        "evaluation_variants": if schedule_applies { json!([
+            {"name": "both", "zero": []},
+            {"name": "camera_only", "zero": ["range"], "meaning": "LiDAR failed: range image set to 0"},
+            {"name": "lidar_only", "zero": ["rgb"], "meaning": "camera failed: normalised image set to 0"},
+        ]) } else { Value::Null },
+    });
+    let stats = json!({
+        "schema": "ugvdata/dataset-stats/1",
+        "inputs_hash": inputs_hash,
+        "normalisation": manifest["normalisation"],
+        "skew": manifest["skew"],
+        "balance": manifest["balance"],
+        "dropped": manifest["dropped"],
+        "splits": manifest["splits"],
+    });
+    for (name, v) in [("stats.json", &stats), ("manifest.json", &manifest)] {
+        let p = tmp.join(name);
+        let mut bytes = serde_json::to_vec_pretty(v).expect("json");
+        bytes.push(b'\n');
+        std::fs::write(&p, bytes).map_err(io_err(&p))?;
+    }
+    Ok(BuildOutcome {
+        out: req.out.display().to_string(),
+        up_to_date: false,
+        samples: plan.len() as u64,
+        splits: split_counts,
+        dropped: drops.0,
+        shards: w
+            .shards
+            .iter()
+            .map(|s| ShardSummary {
+                path: s.path.clone(),
+                samples: s.samples as u64,
+                sha256: s.sha256.clone(),
+            })
+            .collect(),
+        inputs_hash: inputs_hash.to_string(),
+    })
+}
+
+fn write_index(
+    path: &Path,
+    plan: &[Planned],
+    ctxs: &[DriveCtx],
+    index: &[(String, String, String)],
+) -> Result<(u64, String), BuildError> {
+    use polars::prelude::*;
+    let pe = |e: PolarsError| BuildError::Parquet {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let mut df = DataFrame::new(
+        plan.len(),
+        vec![
+            Column::new(
+                "key".into(),
+                index.iter().map(|i| i.0.clone()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "split".into(),
+                index.iter().map(|i| i.1.clone()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "shard".into(),
+                index.iter().map(|i| i.2.clone()).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "drive".into(),
+                plan.iter()
+                    .map(|p| ctxs[p.drive].name.clone())
+                    .collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "time_ns".into(),
+                plan.iter().map(|p| p.time_ns).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "lidar_time_ns".into(),
+                plan.iter()
+                    .map(|p| p.scan.map(|_| p.time_ns))
+                    .collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "camera_time_ns".into(),
+                plan.iter()
+                    .map(|p| {
+                        p.cam
+                            .and_then(|c| ctxs[p.drive].camera.as_ref().map(|(_, i)| i.times[c]))
+                    })
+                    .collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "skew_ns".into(),
+                plan.iter().map(|p| p.skew_ns).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "steering".into(),
+                plan.iter().map(|p| p.steering).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "class_index".into(),
+                plan.iter()
+                    .map(|p| p.class.map(|c| c as i64))
+                    .collect::<Vec<_>>(),
+            ),
+        ],
+    )
+    .map_err(pe)?;
+    let f = std::fs::File::create(path).map_err(io_err(path))?;
+    let (wr, h) = crate::hash::HashingWriter::new(std::io::BufWriter::new(f));
+    ParquetWriter::new(wr)
+        .with_compression(ParquetCompression::Zstd(None))
+        .set_parallel(false)
+        .finish(&mut df)
+        .map_err(pe)?;
+    Ok(h.finish())
+}

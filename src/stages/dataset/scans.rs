@@ -1,0 +1,233 @@
+//! LiDAR scans of a drive store, streamed: packet rows are read a slice at a time and fed
+//! to the scan assembler, so memory does not grow with the drive.
+
+use std::collections::VecDeque;
+
+use ugv_algo::lidar::{
+    detect_model, Calibration, CutGranularity, DecoderOptions, PacketDecoder, RangeFilter,
+    RangeImage, RangeImageConfig, Scan, ScanAssembler, ScanConfig,
+};
+
+use super::config::{CutAt, LidarConfig, StreamClock};
+use super::BuildError;
+use crate::store::blob::BlobReader;
+use crate::store::manifest::Stream;
+use crate::store::reader::Drive;
+
+/// Packet rows read per slice (one Parquet row group).
+const SLICE_ROWS: usize = 65_536;
+/// Packets looked at before the sensor model is decided.
+const DETECT_PACKETS: usize = 64;
+
+/// One scan: its time on the configured clock and whether it is a full revolution.
+pub struct ScanItem {
+    /// The assembled scan (points on the device clock).
+    pub scan: Scan,
+    /// Scan time: host (or log) time of its last packet.
+    pub time_ns: i64,
+}
+
+/// Iterates the scans of a drive's LiDAR stream in order.
+pub struct ScanSource<'d> {
+    drive: &'d Drive,
+    stream: &'d Stream,
+    blobs: BlobReader,
+    header_clock: bool,
+    rows: usize,
+    next_row: usize,
+    pending: VecDeque<(Vec<u8>, i64)>,
+    assembler: Option<Box<ScanAssembler>>,
+    cfg: ScanConfig,
+    range: RangeFilter,
+    ready: VecDeque<Scan>,
+    finished: bool,
+    /// The decided model's name.
+    pub model: Option<String>,
+}
+
+impl<'d> ScanSource<'d> {
+    /// Starts reading `stream` (kind `velodyne_scan` or `pcap_data`).
+    pub fn new(
+        drive: &'d Drive,
+        stream: &'d Stream,
+        cfg: &LidarConfig,
+    ) -> Result<Self, BuildError> {
+        if !matches!(stream.kind.as_str(), "velodyne_scan" | "pcap_data") {
+            return Err(BuildError::Drive {
+                path: drive.dir.clone(),
+                detail: format!(
+                    "LiDAR stream `{}` holds {} rows; expected Velodyne packets (velodyne_scan or pcap_data)",
+                    stream.topic, stream.kind
+                ),
+            });
+        }
+        Ok(ScanSource {
+            drive,
+            stream,
+            blobs: drive.blobs(stream)?,
+            header_clock: cfg.clock == StreamClock::Header,
+            rows: stream.rows as usize,
+            next_row: 0,
+            pending: VecDeque::new(),
+            assembler: None,
+            cfg: ScanConfig {
+                cut_azimuth_deg: cfg.cut_angle_deg,
+                granularity: match cfg.cut_at {
+                    CutAt::Driver => CutGranularity::Driver,
+                    CutAt::Packet => CutGranularity::Packet,
+                    CutAt::Block => CutGranularity::Block,
+                },
+                ..ScanConfig::default()
+            },
+            range: RangeFilter {
+                min_m: cfg.min_range_m,
+                max_m: cfg.max_range_m,
+            },
+            ready: VecDeque::new(),
+            finished: false,
+            model: None,
+        })
+    }
+
+    /// Reads the next slice of packet rows into `pending`; false at the end of the table.
+    fn fill(&mut self) -> Result<bool, BuildError> {
+        if self.next_row >= self.rows {
+            return Ok(false);
+        }
+        let len = SLICE_ROWS.min(self.rows - self.next_row);
+        let velodyne_scan = self.stream.kind == "velodyne_scan";
+        let mut cols = vec!["log_time_ns", "blob_chunk", "blob_offset", "blob_len"];
+        if velodyne_scan {
+            cols.push("packet_stamp_ns");
+        }
+        let f = self
+            .drive
+            .read_slice(self.stream, &cols, Some((self.next_row, len)))?;
+        let times: Vec<i64> = if velodyne_scan && self.header_clock {
+            f.i64_opt("packet_stamp_ns")?
+                .into_iter()
+                .zip(f.u64("log_time_ns")?)
+                .map(|(p, l)| p.unwrap_or(l as i64))
+                .collect()
+        } else {
+            f.u64("log_time_ns")?
+                .into_iter()
+                .map(|t| t as i64)
+                .collect()
+        };
+        for (r, t) in f.blob_refs()?.into_iter().zip(times) {
+            self.pending.push_back((self.blobs.get(r)?.to_vec(), t));
+        }
+        self.next_row += len;
+        Ok(true)
+    }
+
+    fn start(&mut self) -> Result<(), BuildError> {
+        let det = detect_model(
+            self.pending
+                .iter()
+                .take(DETECT_PACKETS)
+                .map(|(p, _)| p.as_slice()),
+        )
+        .map_err(|e| self.lidar_err(e))?;
+        let options = DecoderOptions {
+            range: self.range,
+            ..DecoderOptions::default()
+        };
+        let decoder = PacketDecoder::new(det.model, Calibration::builtin(det.model), options)
+            .map_err(|e| self.lidar_err(e))?;
+        self.model = Some(det.model.name().to_string());
+        self.assembler = Some(Box::new(
+            ScanAssembler::new(decoder, self.cfg).map_err(|e| self.lidar_err(e))?,
+        ));
+        Ok(())
+    }
+
+    fn lidar_err(&self, e: ugv_algo::lidar::LidarError) -> BuildError {
+        BuildError::Drive {
+            path: self.drive.table_path(self.stream),
+            detail: format!("LiDAR stream `{}`: {e}", self.stream.topic),
+        }
+    }
+
+    /// The ring elevations of the decided model (after the first scan).
+    pub fn ring_elevations_deg(&self) -> Option<Vec<f64>> {
+        self.assembler
+            .as_ref()
+            .map(|a| a.decoder().calibration().ring_elevations_deg())
+    }
+
+    /// The next scan, or `None` after the last.
+    pub fn next_scan(&mut self) -> Result<Option<ScanItem>, BuildError> {
+        loop {
+            if let Some(scan) = self.ready.pop_front() {
+                let time_ns = scan.meta.last_packet_host_ns.unwrap_or(scan.meta.stamp_ns);
+                return Ok(Some(ScanItem { scan, time_ns }));
+            }
+            if self.finished {
+                return Ok(None);
+            }
+            if self.assembler.is_none() {
+                while self.pending.len() < DETECT_PACKETS && self.fill()? {}
+                if self.pending.is_empty() {
+                    return Err(BuildError::Drive {
+                        path: self.drive.table_path(self.stream),
+                        detail: format!("LiDAR stream `{}` has no packets", self.stream.topic),
+                    });
+                }
+                self.start()?;
+            }
+            if self.pending.is_empty() && !self.fill()? {
+                if let Some(a) = self.assembler.as_mut() {
+                    if let Some(last) = a.finish() {
+                        self.ready.push_back(last);
+                    }
+                    while let Some(s) = a.pop() {
+                        self.ready.push_back(s);
+                    }
+                }
+                self.finished = true;
+                continue;
+            }
+            let a = self.assembler.as_mut().expect("started");
+            while let Some((p, t)) = self.pending.pop_front() {
+                // A bad packet is counted by the assembler and skipped; the stream goes on.
+                let _ = a.push(&p, Some(t));
+                let mut got = false;
+                while let Some(s) = a.pop() {
+                    self.ready.push_back(s);
+                    got = true;
+                }
+                if got {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Packets that failed to decode so far.
+    pub fn bad_packets(&self) -> u64 {
+        self.assembler.as_ref().map_or(0, |a| a.stats().bad_packets)
+    }
+}
+
+/// The range image settings of a scan source.
+pub fn image_config(
+    cfg: &LidarConfig,
+    elevations: Vec<f64>,
+) -> Result<RangeImageConfig, BuildError> {
+    let mut c = RangeImageConfig::new(elevations);
+    c.columns = cfg.columns;
+    c.fov_min_deg = -cfg.half_fov_deg;
+    c.fov_max_deg = cfg.half_fov_deg;
+    c.mounting_yaw_deg = cfg.mounting_yaw_deg;
+    c.validate()
+        .map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))?;
+    Ok(c)
+}
+
+/// The range image of a scan.
+pub fn range_image(scan: &Scan, cfg: &RangeImageConfig) -> Result<RangeImage, BuildError> {
+    RangeImage::from_points(&scan.points, cfg)
+        .map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))
+}
