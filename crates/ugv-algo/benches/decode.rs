@@ -239,6 +239,7 @@ fn setup(vd: bool) -> Setup {
                 min_m: 0.1,
                 max_m: 200.0,
             },
+            azimuths_only: false,
             interpolation: AzimuthInterpolation::PacketRate,
         };
         let dec = PacketDecoder::new(Model::Vlp16, Calibration::vlp16(), opts).expect("decoder");

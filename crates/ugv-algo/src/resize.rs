@@ -85,6 +85,16 @@ pub fn resize_bilinear(
         "image buffer does not match its size"
     );
     assert!(w > 0 && h > 0 && out_w > 0 && out_h > 0, "empty image");
+    match channels {
+        1 => resize_c::<1>(src, w, h, out_w, out_h),
+        2 => resize_c::<2>(src, w, h, out_w, out_h),
+        3 => resize_c::<3>(src, w, h, out_w, out_h),
+        _ => resize_c::<4>(src, w, h, out_w, out_h),
+    }
+}
+
+/// The resize for `C` channels: the channel loop unrolls and slices drop bounds checks.
+fn resize_c<const C: usize>(src: &[u8], w: usize, h: usize, out_w: usize, out_h: usize) -> Vec<u8> {
     if (w, h) == (out_w, out_h) {
         return src.to_vec();
     }
@@ -93,41 +103,54 @@ pub fn resize_bilinear(
     // Only the source rows the vertical pass reads are resampled horizontally.
     let y_first = cv.bounds[0].0;
     let y_last = cv.bounds[out_h - 1].0 + cv.bounds[out_h - 1].1;
-    let (tmp, tmp_w, row0) = if w != out_w {
+    let (tmp, row0) = if w != out_w {
         let ch = coeffs(w, out_w);
         let rows = y_last - y_first;
-        let mut tmp = vec![0u8; rows * out_w * channels];
-        for y in 0..rows {
-            let line = &src[(y + y_first) * w * channels..][..w * channels];
-            let out = &mut tmp[y * out_w * channels..][..out_w * channels];
-            for (xx, &(xmin, n)) in ch.bounds.iter().enumerate() {
+        let mut tmp = vec![0u8; rows * out_w * C];
+        for (y, out) in tmp.chunks_exact_mut(out_w * C).enumerate() {
+            let line = &src[(y + y_first) * w * C..][..w * C];
+            for (xx, (&(xmin, n), px)) in ch.bounds.iter().zip(out.chunks_exact_mut(C)).enumerate()
+            {
                 let k = &ch.weights[xx * ch.ksize..][..n];
-                for c in 0..channels {
-                    let mut acc = half;
-                    for (x, &kx) in k.iter().enumerate() {
-                        acc += line[(x + xmin) * channels + c] as i32 * kx;
+                let window = &line[xmin * C..(xmin + n) * C];
+                let mut acc = [half; C];
+                for (s, &kx) in window.chunks_exact(C).zip(k) {
+                    for c in 0..C {
+                        acc[c] += s[c] as i32 * kx;
                     }
-                    out[xx * channels + c] = clip8(acc);
+                }
+                for c in 0..C {
+                    px[c] = clip8(acc[c]);
                 }
             }
         }
-        (tmp, out_w, y_first)
+        (tmp, y_first)
     } else {
-        (src.to_vec(), w, 0)
+        (src.to_vec(), 0)
     };
     if h == out_h {
         return tmp;
     }
-    let mut out = vec![0u8; out_w * out_h * channels];
-    for (yy, &(ymin, n)) in cv.bounds.iter().enumerate() {
+    let stride = out_w * C;
+    let mut out = vec![0u8; stride * out_h];
+    let mut acc = vec![0i32; stride];
+    for (yy, (&(ymin, n), dst)) in cv
+        .bounds
+        .iter()
+        .zip(out.chunks_exact_mut(stride))
+        .enumerate()
+    {
         let k = &cv.weights[yy * cv.ksize..][..n];
-        let dst = &mut out[yy * out_w * channels..][..out_w * channels];
-        for (i, d) in dst.iter_mut().enumerate() {
-            let mut acc = half;
-            for (y, &ky) in k.iter().enumerate() {
-                acc += tmp[(y + ymin - row0) * tmp_w * channels + i] as i32 * ky;
+        acc.fill(half);
+        // Row by row: each source row is read once, contiguously, per output row.
+        for (y, &ky) in k.iter().enumerate() {
+            let row = &tmp[(y + ymin - row0) * stride..][..stride];
+            for (a, &v) in acc.iter_mut().zip(row) {
+                *a += v as i32 * ky;
             }
-            *d = clip8(acc);
+        }
+        for (d, &a) in dst.iter_mut().zip(&acc) {
+            *d = clip8(a);
         }
     }
     out

@@ -80,6 +80,7 @@ fn nebula_cloud(
             min_m: 0.3,
             max_m: 300.0,
         },
+        azimuths_only: false,
         interpolation,
     };
     let dec = PacketDecoder::new(Model::Vlp16, cal.clone(), opts).unwrap();

@@ -78,6 +78,7 @@ fn ours(packets: &[common::Packet], cut: f64, model: Model) -> Vec<Scan> {
             min_m: 0.1,
             max_m: 200.0,
         },
+        azimuths_only: false,
         interpolation: AzimuthInterpolation::PacketRate,
     };
     let dec = PacketDecoder::new(model, Calibration::builtin(model), opts).unwrap();

@@ -80,6 +80,7 @@ fn veloview_vlp16_expectations() {
             min_m: 0.0,
             max_m: f32::MAX,
         },
+        azimuths_only: false,
         interpolation: AzimuthInterpolation::NextBlock,
     };
     let dec = PacketDecoder::new(det.model, cal, opts).unwrap();

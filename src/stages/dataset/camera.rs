@@ -32,11 +32,13 @@ pub struct CameraIndex {
     /// Frame times on the configured clock, ascending.
     pub times: Vec<i64>,
     /// Row of the table of each sorted frame.
-    pub rows: Vec<usize>,
+    pub rows: Vec<u32>,
     /// Blob of each sorted frame.
     pub blobs: Vec<BlobRef>,
-    /// Layout of each sorted frame.
-    pub kinds: Vec<FrameKind>,
+    /// The distinct frame layouts (one for almost every camera).
+    layouts: Vec<FrameKind>,
+    /// Index into `layouts` of each sorted frame.
+    layout: Vec<u16>,
 }
 
 impl CameraIndex {
@@ -88,12 +90,39 @@ impl CameraIndex {
         };
         let mut order: Vec<usize> = (0..t.len()).collect();
         order.sort_by_key(|&i| t[i]);
+        let mut layouts: Vec<FrameKind> = Vec::new();
+        let mut layout = Vec::with_capacity(order.len());
+        for &i in &order {
+            let k = match layouts.iter().position(|l| *l == kinds[i]) {
+                Some(k) => k,
+                None if layouts.len() < u16::MAX as usize => {
+                    layouts.push(kinds[i].clone());
+                    layouts.len() - 1
+                }
+                None => {
+                    return Err(BuildError::Drive {
+                        path: drive.dir.clone(),
+                        detail: format!(
+                            "camera stream `{}` changes its image layout more than 65,535 times",
+                            stream.topic
+                        ),
+                    })
+                }
+            };
+            layout.push(k as u16);
+        }
         Ok(CameraIndex {
             times: order.iter().map(|&i| t[i]).collect(),
-            rows: order.clone(),
+            rows: order.iter().map(|&i| i as u32).collect(),
             blobs: order.iter().map(|&i| refs[i]).collect(),
-            kinds: order.iter().map(|&i| kinds[i].clone()).collect(),
+            layouts,
+            layout,
         })
+    }
+
+    /// The layout of sorted frame `i`.
+    pub fn kind(&self, i: usize) -> &FrameKind {
+        &self.layouts[self.layout[i] as usize]
     }
 }
 

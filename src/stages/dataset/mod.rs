@@ -39,7 +39,7 @@ use shards::{OutFormat, ParquetRow, SampleRecord, ShardEntry, SplitShards};
 /// Schema id of `manifest.json`.
 pub const DATASET_SCHEMA: &str = "ugvdata/dataset/1";
 /// Samples decoded per parallel batch.
-const BATCH: usize = 64;
+const BATCH: usize = 16;
 
 /// What can stop a build.
 #[derive(Debug, thiserror::Error)]
@@ -643,7 +643,7 @@ fn plan_drive(
         Trigger::Lidar => {
             let stream =
                 &ctx.drive.manifest.streams[ctx.lidar.as_ref().expect("lidar stream picked")];
-            let mut src = scans::ScanSource::new(&ctx.drive, stream, &cfg.lidar)?;
+            let mut src = scans::ScanSource::new(&ctx.drive, stream, &cfg.lidar, false)?;
             let mut seen = 0;
             while let Some(item) = src.next_scan()? {
                 seen += 1;
@@ -803,8 +803,73 @@ fn assign_schedule(plan: &mut [Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig)
 struct Job<'p> {
     p: &'p Planned,
     jpeg: Option<Vec<u8>>,
-    range: Option<ugv_algo::lidar::RangeImage>,
-    points: usize,
+    scan: Option<(
+        ugv_algo::lidar::Scan,
+        std::sync::Arc<ugv_algo::lidar::RangeImageConfig>,
+    )>,
+}
+
+fn missing_scan(ctx: &DriveCtx, want: u64) -> BuildError {
+    BuildError::Drive {
+        path: ctx.drive.dir.clone(),
+        detail: format!(
+            "LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"
+        ),
+    }
+}
+
+/// Reads the camera bytes and assembles the scans of a drive's samples, in batches.
+fn produce<'p>(
+    ctx: &DriveCtx,
+    cfg: &DatasetConfig,
+    items: &'p [Planned],
+    tx: &std::sync::mpsc::SyncSender<Result<Vec<Job<'p>>, BuildError>>,
+) -> Result<(), BuildError> {
+    let mut cam_blobs = match &ctx.camera {
+        Some((n, _)) => Some(ctx.drive.blobs(&ctx.drive.manifest.streams[n])?),
+        None => None,
+    };
+    let mut src = match (&ctx.lidar, cfg.inputs.contains(&Input::Range)) {
+        (Some(n), true) => Some(scans::ScanSource::new(
+            &ctx.drive,
+            &ctx.drive.manifest.streams[n],
+            &cfg.lidar,
+            true,
+        )?),
+        _ => None,
+    };
+    let mut image_cfg: Option<std::sync::Arc<ugv_algo::lidar::RangeImageConfig>> = None;
+    for chunk in items.chunks(BATCH) {
+        let mut jobs = Vec::with_capacity(chunk.len());
+        for p in chunk {
+            let jpeg = match (p.cam, &ctx.camera, cam_blobs.as_mut()) {
+                (Some(ci), Some((_, idx)), Some(b)) => Some(b.get(idx.blobs[ci])?.to_vec()),
+                _ => None,
+            };
+            let mut scan = None;
+            if let (Some(src), Some(want)) = (src.as_mut(), p.scan) {
+                let item = loop {
+                    let item = src.next_scan()?.ok_or_else(|| missing_scan(ctx, want))?;
+                    match item.scan.meta.index.cmp(&want) {
+                        std::cmp::Ordering::Less => continue,
+                        std::cmp::Ordering::Equal => break item,
+                        std::cmp::Ordering::Greater => return Err(missing_scan(ctx, want)),
+                    }
+                };
+                if image_cfg.is_none() {
+                    let elev = src.ring_elevations_deg().expect("a scan came out");
+                    image_cfg = Some(std::sync::Arc::new(scans::image_config(&cfg.lidar, elev)?));
+                }
+                scan = Some((item.scan, image_cfg.clone().expect("set above")));
+            }
+            jobs.push(Job { p, jpeg, scan });
+        }
+        if tx.send(Ok(jobs)).is_err() {
+            // The consumer stopped on an error of its own.
+            return Ok(());
+        }
+    }
+    Ok(())
 }
 
 struct Made {
@@ -869,10 +934,10 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
     if let (Some(ci), Some(bytes), Some((_, idx))) = (p.cam, &job.jpeg, &ctx.camera) {
         let (w, h) = (cfg.camera.width, cfg.camera.height);
         let px =
-            camera::prepare(bytes, &idx.kinds[ci], w, h).map_err(|detail| BuildError::Frame {
+            camera::prepare(bytes, idx.kind(ci), w, h).map_err(|detail| BuildError::Frame {
                 path: ctx.drive.dir.clone(),
                 frame: ci,
-                row: idx.rows[ci],
+                row: idx.rows[ci] as usize,
                 detail,
             })?;
         if train {
@@ -881,13 +946,17 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
             }
         }
         members.push(("rgb.png", camera::png_rgb(&px, w, h)));
-        camera_frame = Some(idx.rows[ci]);
+        camera_frame = Some(idx.rows[ci] as usize);
         camera_time = Some(idx.times[ci]);
         row.rgb = Some(px);
     }
     row.camera_time_ns = camera_time;
     row.camera_frame = camera_frame.map(|f| f as i64);
-    if let Some(img) = &job.range {
+    let range = match &job.scan {
+        Some((scan, ic)) => Some(scans::range_image(scan, ic)?),
+        None => None,
+    };
+    if let Some(img) = &range {
         if train {
             moments.push(Moments::of(
                 img.range_m.iter().filter(|&&r| r > 0.0).map(|&r| r as f64),
@@ -942,7 +1011,7 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
         time_ns: p.time_ns,
         lidar_time_ns: p.scan.map(|_| p.time_ns),
         lidar_scan: p.scan,
-        lidar_points: p.scan.map(|_| job.points),
+        lidar_points: job.scan.as_ref().map(|(s, _)| s.points.len()),
         camera_time_ns: camera_time,
         camera_frame,
         skew_ms: p.skew_ns.map(|s| s as f64 / 1e6),
@@ -1002,93 +1071,45 @@ fn write_all(
         let shards = splits.entry(ctx.split.clone()).or_insert_with(|| {
             SplitShards::new(tmp, &ctx.split, req.format, target, cfg.shards.max_samples)
         });
-        let mut cam_blobs = match &ctx.camera {
-            Some((n, _)) => Some(ctx.drive.blobs(&ctx.drive.manifest.streams[n])?),
-            None => None,
-        };
-        let mut src = match (&ctx.lidar, cfg.inputs.contains(&Input::Range)) {
-            (Some(n), true) => Some(scans::ScanSource::new(
-                &ctx.drive,
-                &ctx.drive.manifest.streams[n],
-                &cfg.lidar,
-            )?),
-            _ => None,
-        };
-        let mut image_cfg = None;
-        let mut next = 0;
-        while next < items.len() {
-            let batch_end = (next + BATCH).min(items.len());
-            let mut jobs = Vec::with_capacity(batch_end - next);
-            for p in &items[next..batch_end] {
-                let jpeg = match (p.cam, &ctx.camera, cam_blobs.as_mut()) {
-                    (Some(ci), Some((_, idx)), Some(b)) => Some(b.get(idx.blobs[ci])?.to_vec()),
-                    _ => None,
-                };
-                let (mut range, mut points) = (None, 0);
-                if let (Some(src), Some(want)) = (src.as_mut(), p.scan) {
-                    loop {
-                        let Some(item) = src.next_scan()? else {
-                            return Err(BuildError::Drive {
-                                path: ctx.drive.dir.clone(),
-                                detail: format!("LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"),
-                            });
-                        };
-                        if item.scan.meta.index < want {
-                            continue;
-                        }
-                        if item.scan.meta.index > want {
-                            return Err(BuildError::Drive {
-                                path: ctx.drive.dir.clone(),
-                                detail: format!("LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"),
-                            });
-                        }
-                        if image_cfg.is_none() {
-                            let elev = src.ring_elevations_deg().expect("a scan came out");
-                            image_cfg = Some(scans::image_config(&cfg.lidar, elev)?);
-                        }
-                        let ic = image_cfg.as_ref().expect("set above");
-                        points = item.scan.points.len();
-                        range = Some(scans::range_image(&item.scan, ic)?);
-                        break;
-                    }
+        // A producer thread reads the frames and assembles the scans (sequential work) while
+        // the rayon workers turn the previous batch into samples; results are written in
+        // sample order, so the output does not depend on the thread count.
+        std::thread::scope(|scope| -> Result<(), BuildError> {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
+            scope.spawn(move || {
+                let r = produce(ctx, cfg, items, &tx);
+                if let Err(e) = r {
+                    let _ = tx.send(Err(e));
                 }
-                jobs.push(Job {
-                    p,
-                    jpeg,
-                    range,
-                    points,
-                });
-            }
-            let made: Vec<Result<Made, BuildError>> =
-                jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
-            for m in made {
-                let m = m?;
-                if train {
-                    if channels.is_empty() {
-                        channels = vec![Moments::default(); m.moments.len()];
+            });
+            for batch in rx {
+                let jobs = batch?;
+                let made: Vec<Result<Made, BuildError>> =
+                    jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
+                drop(jobs);
+                for m in made {
+                    let m = m?;
+                    if train {
+                        if channels.is_empty() {
+                            channels = vec![Moments::default(); m.moments.len()];
+                        }
+                        for (a, b) in channels.iter_mut().zip(&m.moments) {
+                            a.merge(b);
+                        }
                     }
-                    for (a, b) in channels.iter_mut().zip(&m.moments) {
-                        a.merge(b);
+                    if let Some(r) = &m.rec.row.range {
+                        let c = if cfg.lidar.intensity { 2 } else { 1 };
+                        let rows = r.len() / 4 / c / cfg.lidar.columns;
+                        range_shape = Some([c, rows, cfg.lidar.columns]);
                     }
-                }
-                if let Some(r) = &m.rec.row.range {
-                    let c = if cfg.lidar.intensity { 2 } else { 1 };
-                    let rows = r.len() / 4 / c / cfg.lidar.columns;
-                    range_shape = Some([c, rows, cfg.lidar.columns]);
-                }
-                let before = shards.done.len();
-                index.push((m.rec.key.clone(), ctx.split.clone(), String::new()));
-                shards.push(m.rec)?;
-                let _ = before;
-                bar.inc(1);
-            }
-            for p in &items[next..batch_end] {
-                if let Some(s) = p.skew_ns {
-                    skews.push(s);
+                    index.push((m.rec.key.clone(), ctx.split.clone(), String::new()));
+                    shards.push(m.rec)?;
+                    bar.inc(1);
                 }
             }
-            next = batch_end;
-        }
+            Ok(())
+        })?;
+        skews.extend(items.iter().filter_map(|p| p.skew_ns));
         start = end;
     }
     let mut all = Vec::new();

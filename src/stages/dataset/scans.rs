@@ -39,6 +39,7 @@ pub struct ScanSource<'d> {
     assembler: Option<Box<ScanAssembler>>,
     cfg: ScanConfig,
     range: RangeFilter,
+    points: bool,
     ready: VecDeque<Scan>,
     finished: bool,
     /// The decided model's name.
@@ -46,11 +47,13 @@ pub struct ScanSource<'d> {
 }
 
 impl<'d> ScanSource<'d> {
-    /// Starts reading `stream` (kind `velodyne_scan` or `pcap_data`).
+    /// Starts reading `stream` (kind `velodyne_scan` or `pcap_data`); without `points` the
+    /// scans carry only their metadata (boundaries, times, completeness).
     pub fn new(
         drive: &'d Drive,
         stream: &'d Stream,
         cfg: &LidarConfig,
+        points: bool,
     ) -> Result<Self, BuildError> {
         if !matches!(stream.kind.as_str(), "velodyne_scan" | "pcap_data") {
             return Err(BuildError::Drive {
@@ -83,6 +86,7 @@ impl<'d> ScanSource<'d> {
                 min_m: cfg.min_range_m,
                 max_m: cfg.max_range_m,
             },
+            points,
             ready: VecDeque::new(),
             finished: false,
             model: None,
@@ -132,6 +136,7 @@ impl<'d> ScanSource<'d> {
         .map_err(|e| self.lidar_err(e))?;
         let options = DecoderOptions {
             range: self.range,
+            azimuths_only: !self.points,
             ..DecoderOptions::default()
         };
         let decoder = PacketDecoder::new(det.model, Calibration::builtin(det.model), options)

@@ -104,8 +104,8 @@ struct Open {
 type TarSink = TarWriter<HashingWriter<BufWriter<File>>>;
 type PqWriter = polars::io::parquet::write::BatchedWriter<HashingWriter<BufWriter<File>>>;
 
-/// Rows per Parquet row group: ~40 MB of pixels at 160×120, bounded memory.
-const PARQUET_GROUP_ROWS: usize = 256;
+/// Rows per Parquet row group: ~7 MB of pixels and ranges at 160×120, bounded memory.
+const PARQUET_GROUP_ROWS: usize = 64;
 
 /// Writes the shards of one split.
 pub struct SplitShards {
@@ -264,8 +264,12 @@ fn flush_rows(o: &mut Open, path: &Path, split: &str) -> Result<(), BuildError> 
     if o.pq.is_none() {
         let f = File::create(path).map_err(io(path))?;
         let (w, h) = HashingWriter::new(BufWriter::with_capacity(1 << 20, f));
+        // Level 1: pixels and ranges barely compress further at higher levels, and this runs
+        // on the writing thread.
         let writer = ParquetWriter::new(w)
-            .with_compression(ParquetCompression::Zstd(None))
+            .with_compression(ParquetCompression::Zstd(
+                polars_parquet::write::ZstdLevel::try_new(1).ok(),
+            ))
             .set_parallel(false)
             .batched(df.schema())
             .map_err(pe)?;

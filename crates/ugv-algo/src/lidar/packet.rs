@@ -255,6 +255,10 @@ pub struct DecoderOptions {
     pub range: RangeFilter,
     /// Firing azimuth rule.
     pub interpolation: AzimuthInterpolation,
+    /// Fill only the packet info (trailer, block azimuths) and decode no points: scan
+    /// boundaries, completeness and times at a fraction of the cost (a planning pass).
+    #[serde(default)]
+    pub azimuths_only: bool,
 }
 
 /// The packet trailer.
@@ -499,6 +503,9 @@ impl PacketDecoder {
         };
         for g in 0..ngroups {
             info.group_azimuth[g] = az[g * step];
+        }
+        if self.options.azimuths_only {
+            return Ok(info);
         }
         out.reserve(BLOCKS * 32);
 
