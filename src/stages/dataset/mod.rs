@@ -1055,40 +1055,27 @@ fn write_all(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let mut splits: BTreeMap<String, SplitShards> = BTreeMap::new();
     let target = (cfg.shards.target_mb * 1e6) as u64;
-    let mut channels: Vec<Moments> = Vec::new();
     let mut skews = Vec::new();
-    let mut index = Vec::new();
-    let mut range_shape = None;
-    let mut start = 0;
-    while start < plan.len() {
-        let di = plan[start].drive;
-        let end = start + plan[start..].iter().take_while(|p| p.drive == di).count();
-        let ctx = &ctxs[di];
-        let items = &plan[start..end];
-        let train = ctx.split == cfg.splits.train;
-        let shards = splits.entry(ctx.split.clone()).or_insert_with(|| {
-            SplitShards::new(tmp, &ctx.split, req.format, target, cfg.shards.max_samples)
-        });
-        // A producer thread reads the frames and assembles the scans (sequential work) while
-        // the rayon workers turn the previous batch into samples; results are written in
-        // sample order, so the output does not depend on the thread count.
-        std::thread::scope(|scope| -> Result<(), BuildError> {
-            let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
-            scope.spawn(move || {
-                let r = produce(ctx, cfg, items, &tx);
-                if let Err(e) = r {
-                    let _ = tx.send(Err(e));
-                }
-            });
-            for batch in rx {
-                let jobs = batch?;
-                let made: Vec<Result<Made, BuildError>> =
-                    jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
-                drop(jobs);
+    // Three stages run at once: a producer thread per drive reads frames and assembles scans,
+    // the rayon workers turn a batch into samples, and a writer thread appends the previous
+    // batch to the shards (tar, Parquet, sha256) in sample order, so the output does not
+    // depend on the thread count.
+    let (splits, channels, mut index, range_shape) = std::thread::scope(|scope| {
+        let (wtx, wrx) = std::sync::mpsc::sync_channel::<(usize, Vec<Made>)>(1);
+        let bar_w = bar.clone();
+        let writer = scope.spawn(move || -> Result<_, BuildError> {
+            let mut splits: BTreeMap<String, SplitShards> = BTreeMap::new();
+            let mut channels: Vec<Moments> = Vec::new();
+            let mut index = Vec::new();
+            let mut range_shape = None;
+            for (di, made) in wrx {
+                let ctx = &ctxs[di];
+                let train = ctx.split == cfg.splits.train;
+                let shards = splits.entry(ctx.split.clone()).or_insert_with(|| {
+                    SplitShards::new(tmp, &ctx.split, req.format, target, cfg.shards.max_samples)
+                });
                 for m in made {
-                    let m = m?;
                     if train {
                         if channels.is_empty() {
                             channels = vec![Moments::default(); m.moments.len()];
@@ -1104,14 +1091,57 @@ fn write_all(
                     }
                     index.push((m.rec.key.clone(), ctx.split.clone(), String::new()));
                     shards.push(m.rec)?;
-                    bar.inc(1);
+                    bar_w.inc(1);
                 }
             }
-            Ok(())
-        })?;
-        skews.extend(items.iter().filter_map(|p| p.skew_ns));
-        start = end;
-    }
+            Ok((splits, channels, index, range_shape))
+        });
+        let mut failed: Option<BuildError> = None;
+        let mut start = 0;
+        'drives: while start < plan.len() {
+            let di = plan[start].drive;
+            let end = start + plan[start..].iter().take_while(|p| p.drive == di).count();
+            let ctx = &ctxs[di];
+            let items = &plan[start..end];
+            let train = ctx.split == cfg.splits.train;
+            let r = std::thread::scope(|inner| -> Result<bool, BuildError> {
+                let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
+                inner.spawn(move || {
+                    if let Err(e) = produce(ctx, cfg, items, &tx) {
+                        let _ = tx.send(Err(e));
+                    }
+                });
+                for batch in rx {
+                    let jobs = batch?;
+                    let made: Result<Vec<Made>, BuildError> =
+                        jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
+                    drop(jobs);
+                    if wtx.send((di, made?)).is_err() {
+                        // The writer stopped on an error; join() below reports it.
+                        return Ok(false);
+                    }
+                }
+                Ok(true)
+            });
+            match r {
+                Ok(true) => {}
+                Ok(false) => break 'drives,
+                Err(e) => {
+                    failed = Some(e);
+                    break 'drives;
+                }
+            }
+            skews.extend(items.iter().filter_map(|p| p.skew_ns));
+            start = end;
+        }
+        drop(wtx);
+        let written = writer.join().expect("the shard writer does not panic");
+        match (failed, written) {
+            (Some(e), _) => Err(e),
+            (None, w) => w,
+        }
+    })?;
+    let mut channels = channels;
     let mut all = Vec::new();
     for (_, mut s) in splits {
         s.close()?;
