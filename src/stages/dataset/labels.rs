@@ -98,6 +98,16 @@ pub struct Regions {
     pub sha256: String,
 }
 
+/// A label file's bytes and sha256 (the manifest records which labels a dataset used).
+fn read_hashed(path: &Path) -> Result<(Vec<u8>, String), BuildError> {
+    let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+    Ok((bytes, sha256))
+}
+
 fn gj_err(path: &Path, what: impl Into<String>) -> BuildError {
     BuildError::Labels {
         path: path.to_path_buf(),
@@ -125,11 +135,7 @@ impl Regions {
     /// `properties.map_polygon` (metres) when present, else its WGS84 geometry projected
     /// about the collection's `"ugvdata:map_origin"` (lat, lon).
     pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
-        let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+        let (bytes, sha256) = read_hashed(path)?;
         let doc: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(|e| gj_err(path, format!("not JSON: {e}")))?;
         let features = doc
@@ -259,11 +265,7 @@ pub struct Intervals {
 impl Intervals {
     /// Loads the CSV; a header line is recognised by a non-numeric first field.
     pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
-        let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+        let (bytes, sha256) = read_hashed(path)?;
         let text = String::from_utf8(bytes).map_err(|_| gj_err(path, "not UTF-8 text"))?;
         let mut rows = Vec::new();
         for (n, line) in text.lines().enumerate() {
