@@ -365,7 +365,7 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
         std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
     }
     std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    let result = write_all(req, &cfg, &pipeline, &ctxs, &plan, &tmp).and_then(|w| {
+    let result = write_all(req, &cfg, &ctxs, &plan, &tmp).and_then(|w| {
         finish(
             req,
             &cfg,
@@ -584,7 +584,6 @@ fn up_to_date(out: &Path, inputs_hash: &str) -> Option<BuildOutcome> {
 
 fn label_sample(
     ctx: &DriveCtx,
-    cfg: &DatasetConfig,
     labels: &LabelSource,
     t: i64,
     drops: &mut Drops,
@@ -626,7 +625,6 @@ fn label_sample(
             }
         },
     };
-    let _ = cfg;
     Some((steering, class))
 }
 
@@ -669,7 +667,7 @@ fn plan_drive(
                     },
                     None => (None, None),
                 };
-                let Some((steering, class)) = label_sample(ctx, cfg, labels, t, drops) else {
+                let Some((steering, class)) = label_sample(ctx, labels, t, drops) else {
                     continue;
                 };
                 plan.push(Planned {
@@ -695,7 +693,7 @@ fn plan_drive(
                 if last.is_some_and(|l| t - l < every) {
                     continue;
                 }
-                let Some((steering, class)) = label_sample(ctx, cfg, labels, t, drops) else {
+                let Some((steering, class)) = label_sample(ctx, labels, t, drops) else {
                     continue;
                 };
                 last = Some(t);
@@ -1039,7 +1037,6 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
 fn write_all(
     req: &BuildRequest,
     cfg: &DatasetConfig,
-    _pipeline: &PipelineConfig,
     ctxs: &[DriveCtx],
     plan: &[Planned],
     tmp: &Path,
@@ -1171,7 +1168,7 @@ fn write_all(
         by_split.entry(s.split.as_str()).or_default().push(s);
     }
     let mut pos: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-    for (key, split, shard) in index.iter_mut() {
+    for (_, split, shard) in index.iter_mut() {
         let list = &by_split[split.as_str()];
         let (si, n) = pos.entry(split.clone()).or_insert((0, 0));
         while *n >= list[*si].samples {
@@ -1184,7 +1181,6 @@ fn write_all(
             .trim_end_matches(".parquet")
             .to_string();
         *n += 1;
-        let _ = key;
     }
     Ok(Written {
         shards: all,
