@@ -5,4 +5,5 @@ pub mod demo;
 pub mod info;
 pub mod ingest;
 pub mod lidar;
+pub mod odometry;
 pub mod simulate;

@@ -166,6 +166,24 @@ impl Frame {
         Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
     }
 
+    /// A list-of-f64 column (null lists read as empty).
+    pub fn list_f64(&self, name: &str) -> Result<Vec<Vec<f64>>, StoreError> {
+        let ca = self.col(name)?.list().map_err(|e| self.bad(name, e))?;
+        let mut out = Vec::with_capacity(ca.len());
+        for i in 0..ca.len() {
+            out.push(match ca.get_as_series(i) {
+                None => Vec::new(),
+                Some(s) => s
+                    .f64()
+                    .map_err(|e| self.bad(name, e))?
+                    .iter()
+                    .map(|v| v.unwrap_or(f64::NAN))
+                    .collect(),
+            });
+        }
+        Ok(out)
+    }
+
     /// A string column (nulls read as "").
     pub fn str(&self, name: &str) -> Result<Vec<String>, StoreError> {
         let ca = self.col(name)?.str().map_err(|e| self.bad(name, e))?;

@@ -13,6 +13,7 @@ pub mod pcap;
 pub mod reader;
 pub mod ros1bag;
 pub mod rosbag2;
+pub mod trajfile;
 pub mod types;
 mod util;
 pub mod write;

@@ -1,0 +1,199 @@
+//! Plain-text trajectory files: TUM (`timestamp tx ty tz qx qy qz qw`) and KITTI (twelve
+//! numbers per line, the row-major 3×4 `[R|t]`). Lines starting with `#` and blank lines are
+//! skipped; fields may be separated by spaces, tabs or commas. Every bad line is named.
+
+use std::fmt::Write as _;
+
+use thiserror::Error;
+
+/// One TUM line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TumRow {
+    /// Seconds.
+    pub t: f64,
+    /// Position.
+    pub xyz: [f64; 3],
+    /// Orientation `[x, y, z, w]` as written.
+    pub q_xyzw: [f64; 4],
+}
+
+/// A trajectory file that cannot be read.
+#[derive(Debug, Error, PartialEq)]
+pub enum TrajFileError {
+    /// Wrong number of fields.
+    #[error("line {line}: expected {expected} numbers ({layout}), found {found}")]
+    FieldCount {
+        /// 1-based line number.
+        line: usize,
+        /// Fields wanted.
+        expected: usize,
+        /// Fields present.
+        found: usize,
+        /// What the fields are.
+        layout: &'static str,
+    },
+    /// A field is not a number, or not finite.
+    #[error("line {line}, field {field}: `{text}` is not a finite number")]
+    NotANumber {
+        /// 1-based line number.
+        line: usize,
+        /// 1-based field number.
+        field: usize,
+        /// The field's text (truncated).
+        text: String,
+    },
+    /// Nothing but comments.
+    #[error("no poses: the file has no data lines")]
+    Empty,
+    /// Not UTF-8 text.
+    #[error("byte {offset}: not UTF-8 text (a trajectory file is plain text)")]
+    NotText {
+        /// Offset of the first bad byte.
+        offset: usize,
+    },
+}
+
+const TUM_LAYOUT: &str = "timestamp tx ty tz qx qy qz qw";
+const KITTI_LAYOUT: &str = "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz";
+
+fn lines(bytes: &[u8]) -> Result<impl Iterator<Item = (usize, &str)>, TrajFileError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| TrajFileError::NotText {
+        offset: e.valid_up_to(),
+    })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    Ok(text.lines().enumerate().filter_map(|(i, l)| {
+        let l = l.trim();
+        (!l.is_empty() && !l.starts_with('#')).then_some((i + 1, l))
+    }))
+}
+
+fn fields<const N: usize>(
+    line: usize,
+    l: &str,
+    layout: &'static str,
+) -> Result<[f64; N], TrajFileError> {
+    let mut out = [0.0; N];
+    let mut k = 0;
+    for f in l
+        .split(|c: char| c == ' ' || c == '\t' || c == ',')
+        .filter(|f| !f.is_empty())
+    {
+        if k < N {
+            out[k] = match f.parse::<f64>() {
+                Ok(v) if v.is_finite() => v,
+                _ => {
+                    return Err(TrajFileError::NotANumber {
+                        line,
+                        field: k + 1,
+                        text: f.chars().take(40).collect(),
+                    })
+                }
+            };
+        }
+        k += 1;
+    }
+    if k != N {
+        return Err(TrajFileError::FieldCount {
+            line,
+            expected: N,
+            found: k,
+            layout,
+        });
+    }
+    Ok(out)
+}
+
+/// Parses a TUM trajectory.
+pub fn parse_tum(bytes: &[u8]) -> Result<Vec<TumRow>, TrajFileError> {
+    let mut out = Vec::with_capacity(bytes.len() / 64);
+    for (line, l) in lines(bytes)? {
+        let f: [f64; 8] = fields(line, l, TUM_LAYOUT)?;
+        out.push(TumRow {
+            t: f[0],
+            xyz: [f[1], f[2], f[3]],
+            q_xyzw: [f[4], f[5], f[6], f[7]],
+        });
+    }
+    if out.is_empty() {
+        return Err(TrajFileError::Empty);
+    }
+    Ok(out)
+}
+
+/// Parses a KITTI pose file into row-major 3×4 matrices.
+pub fn parse_kitti(bytes: &[u8]) -> Result<Vec<[f64; 12]>, TrajFileError> {
+    let mut out = Vec::with_capacity(bytes.len() / 120);
+    for (line, l) in lines(bytes)? {
+        out.push(fields::<12>(line, l, KITTI_LAYOUT)?);
+    }
+    if out.is_empty() {
+        return Err(TrajFileError::Empty);
+    }
+    Ok(out)
+}
+
+/// Writes TUM text with round-trip precision (shortest representation that reads back equal).
+pub fn write_tum(rows: &[TumRow]) -> String {
+    let mut s = String::with_capacity(rows.len() * 96);
+    s.push_str("# timestamp tx ty tz qx qy qz qw\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{} {} {} {} {} {} {} {}",
+            r.t, r.xyz[0], r.xyz[1], r.xyz[2], r.q_xyzw[0], r.q_xyzw[1], r.q_xyzw[2], r.q_xyzw[3]
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn reads_tum_with_comments_and_separators() {
+        let t = b"# header\n1.5 1 2 3 0 0 0 1\n\n2,1,2,3,0,0,0.1,0.99\n";
+        let r = parse_tum(t).unwrap();
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[1].t, 2.0);
+        assert_eq!(r[1].q_xyzw[2], 0.1);
+    }
+
+    #[test]
+    fn names_the_bad_line_and_field() {
+        assert_eq!(
+            parse_tum(b"1 2 3 4 5 6 7 8\n2 2 3 4 5 6 7\n").unwrap_err(),
+            TrajFileError::FieldCount {
+                line: 2,
+                expected: 8,
+                found: 7,
+                layout: TUM_LAYOUT
+            }
+        );
+        let e = parse_tum(b"1 2 3 nan 5 6 7 8\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "line 1, field 4: `nan` is not a finite number"
+        );
+        assert_eq!(parse_kitti(b"# only\n").unwrap_err(), TrajFileError::Empty);
+        assert_eq!(
+            parse_kitti(b"1 0 0 0 0 1 0 0 0 0 1 \xff").unwrap_err(),
+            TrajFileError::NotText { offset: 22 }
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn tum_round_trips(rows in proptest::collection::vec(proptest::array::uniform8(-1e6f64..1e6), 1..20)) {
+            let rows: Vec<TumRow> = rows.iter().map(|f| TumRow { t: f[0], xyz: [f[1], f[2], f[3]], q_xyzw: [f[4], f[5], f[6], f[7]] }).collect();
+            prop_assert_eq!(parse_tum(write_tum(&rows).as_bytes()).unwrap(), rows);
+        }
+
+        #[test]
+        fn never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let _ = parse_tum(&bytes);
+            let _ = parse_kitti(&bytes);
+        }
+    }
+}

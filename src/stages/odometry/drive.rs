@@ -1,0 +1,610 @@
+//! The drive form: for each drive, every odometry source on its own, a rigid EKF (λ = all
+//! ones) and environment-aware fusion (λ per class at each time) scored against ground
+//! truth; grouped by route into the seed study's tables; written with plots and TUM files.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use serde_json::{json, Value};
+use ugv_algo::odometry::fusion::{replay, Fused, OdomSample, SensorCounts};
+use ugv_algo::traj::align::Alignment;
+use ugv_algo::traj::associate::{associate, SyncMethod};
+use ugv_algo::traj::metrics::{pair_ids, rpe, PairRule, Stats};
+use ugv_algo::traj::{Pose, Trajectory};
+
+use super::config::OdometryConfig;
+use super::report;
+use super::standalone::{metrics, ApeStats, RpeStats};
+use super::trajio::{read_odometry, read_pose_stream, tum_of};
+use super::OdometryError;
+use crate::config::PipelineConfig;
+use crate::fsutil::{publish, temp_sibling};
+use crate::stages::dataset::config::EnvironmentSource;
+use crate::stages::dataset::labels::{label_path, Intervals, Regions, Track};
+use crate::stages::dataset::DriveSpec;
+use crate::store::reader::Drive;
+
+/// Schema id of `report.json`.
+pub const SCHEMA: &str = "ugvdata/odometry-report/1";
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct Request {
+    /// Pipeline file with `[odometry]`.
+    pub pipeline: PathBuf,
+    /// Drive stores (with optional route tags).
+    pub drives: Vec<DriveSpec>,
+    /// Report directory.
+    pub out: PathBuf,
+    /// GeoJSON regions or CSV intervals (overrides the config's path).
+    pub labels: Option<PathBuf>,
+    /// Classifier predictions CSV.
+    pub predictions: Option<PathBuf>,
+    /// Overrides the config's RPE pairing.
+    pub rule: Option<PairRule>,
+    /// Association tolerance (s) when `rule` overrides the config.
+    pub t_max_diff: f64,
+}
+
+/// The result: the JSON summary and its text rendering.
+#[derive(Debug)]
+pub struct Outcome {
+    /// `report.json`'s content.
+    pub summary: Value,
+    /// What the CLI prints.
+    pub text: String,
+}
+
+/// Scores of one method on one drive.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    /// Method name.
+    pub method: String,
+    /// Poses matched with the ground truth.
+    pub matched: usize,
+    /// RPE statistics.
+    pub rpe: RpeStats,
+    /// APE after SE(3) alignment.
+    pub ape: ApeStats,
+    /// RPE translation per class at the pair's start.
+    pub per_class: BTreeMap<String, Stats>,
+    /// Per pair: end time since the drive's start (s), translation (m), rotation (deg), class.
+    #[serde(skip)]
+    pub series: Vec<(f64, f64, f64, Option<usize>)>,
+    /// The evaluated trajectory.
+    #[serde(skip)]
+    pub traj: Trajectory,
+    /// What the filter did with each sensor (fused methods).
+    pub sensors: Option<BTreeMap<String, SensorCounts>>,
+}
+
+/// Everything evaluated on one drive.
+#[derive(Debug, Clone)]
+pub struct DriveResult {
+    /// Drive name (directory name).
+    pub name: String,
+    /// Route tag, or the drive name.
+    pub route: String,
+    /// First ground-truth stamp (s).
+    pub t0: f64,
+    /// Ground truth (projected to the plane when the filter is planar).
+    pub gt: Trajectory,
+    /// Seconds with each class (by ground-truth pose).
+    pub class_seconds: BTreeMap<String, f64>,
+    /// Methods in report order.
+    pub methods: Vec<MethodResult>,
+    /// Per-segment best configuration.
+    pub autolabels: Vec<(f64, f64, String, f64)>,
+}
+
+/// Environment class (and confidence) at a time.
+enum Classes {
+    None,
+    Regions(Regions, Track),
+    Intervals(Intervals, String),
+    Predictions(Vec<(i64, usize, f64)>),
+}
+
+impl Classes {
+    fn at(&self, t_ns: i64) -> Option<(usize, f64)> {
+        match self {
+            Classes::None => None,
+            Classes::Regions(r, track) => track
+                .at(t_ns)
+                .and_then(|(x, y)| r.class_at(x, y))
+                .map(|c| (c, 1.0)),
+            Classes::Intervals(i, drive) => i.class_at(drive, t_ns).map(|c| (c, 1.0)),
+            Classes::Predictions(p) => {
+                let k = p.partition_point(|r| r.0 <= t_ns);
+                k.checked_sub(1).map(|k| (p[k].1, p[k].2))
+            }
+        }
+    }
+}
+
+/// Reads a classifier-predictions CSV: `time_s,class[,confidence[,drive]]`, header optional.
+fn read_predictions(
+    path: &Path,
+    classes: &[String],
+    drive: &str,
+) -> Result<Vec<(i64, usize, f64)>, OdometryError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
+    let bad = |line: usize, d: String| OdometryError::File {
+        path: path.to_path_buf(),
+        detail: format!("line {line}: {d}"),
+    };
+    let mut rows = Vec::new();
+    for (n, l) in text.lines().enumerate() {
+        let l = l.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = l.split(',').map(str::trim).collect();
+        let t = match f[0].parse::<f64>() {
+            Ok(t) if t.is_finite() => t,
+            _ if n == 0 => continue,
+            _ => {
+                return Err(bad(
+                    n + 1,
+                    format!("time `{}` is not a number of seconds", f[0]),
+                ))
+            }
+        };
+        let Some(class) = f.get(1) else {
+            return Err(bad(
+                n + 1,
+                "expected time_s,class[,confidence[,drive]]".into(),
+            ));
+        };
+        let c = classes.iter().position(|c| c == class).ok_or_else(|| {
+            bad(
+                n + 1,
+                format!("class `{class}` is not one of {}", classes.join(", ")),
+            )
+        })?;
+        let conf = match f.get(2).filter(|s| !s.is_empty()) {
+            None => 1.0,
+            Some(s) => match s.parse::<f64>() {
+                Ok(v) if (0.0..=1.0).contains(&v) => v,
+                _ => {
+                    return Err(bad(
+                        n + 1,
+                        format!("confidence `{s}` is not a number in [0, 1]"),
+                    ))
+                }
+            },
+        };
+        if f.get(3).is_some_and(|d| !d.is_empty() && *d != drive) {
+            continue;
+        }
+        rows.push(((t * 1e9).round() as i64, c, conf));
+    }
+    rows.sort_by_key(|r| r.0);
+    if rows.is_empty() {
+        return Err(OdometryError::File {
+            path: path.to_path_buf(),
+            detail: format!("no predictions for drive `{drive}`"),
+        });
+    }
+    Ok(rows)
+}
+
+/// Drops height and tilt: the planar filter is scored in the plane (evo's `--project_to_plane xy`).
+fn project_xy(t: &Trajectory) -> Trajectory {
+    Trajectory {
+        stamps: t.stamps.clone(),
+        poses: t
+            .poses
+            .iter()
+            .map(|p| Pose::planar(p.t[0], p.t[1], 0.0, p.yaw()))
+            .collect(),
+        quats_wxyz: None,
+    }
+}
+
+fn fused_traj(f: &Fused) -> Trajectory {
+    Trajectory {
+        stamps: f.stamps.clone(),
+        poses: f
+            .poses
+            .iter()
+            .map(|p| Pose::planar(p[0], p[1], 0.0, p[2]))
+            .collect(),
+        quats_wxyz: None,
+    }
+}
+
+fn drive_name(dir: &Path) -> String {
+    dir.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "drive".into())
+}
+
+/// Evaluates every drive and writes the report directory.
+pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
+    let pipeline = PipelineConfig::load(&req.pipeline)?;
+    let cfg = OdometryConfig::from_value(pipeline.other.get("odometry"))
+        .map_err(|e| OdometryError::Config(format!("{}: {e}", req.pipeline.display())))?;
+    let rule = req.rule.unwrap_or_else(|| cfg.pair_rule());
+    let t_max_diff = if req.rule.is_some() {
+        req.t_max_diff
+    } else {
+        cfg.t_max_diff_ms / 1000.0
+    };
+    let sync = if cfg.association == "interpolate" {
+        SyncMethod::Interpolate
+    } else {
+        SyncMethod::Nearest
+    };
+    let label_file = label_path(
+        req.labels.as_deref(),
+        cfg.environment.path.as_deref(),
+        &req.pipeline,
+    );
+    if req.drives.is_empty() {
+        return Err(OdometryError::Config(
+            "no drives given (--drives DIR[@ROUTE]...)".into(),
+        ));
+    }
+    let mut results = Vec::new();
+    for spec in &req.drives {
+        results.push(evaluate_drive(
+            spec,
+            &cfg,
+            &rule,
+            t_max_diff,
+            sync,
+            label_file.as_deref(),
+            req.predictions.as_deref(),
+        )?);
+    }
+    let tmp = temp_sibling(&req.out, "odometry");
+    let _ = std::fs::remove_dir_all(&tmp);
+    let w = |p: &Path, data: &[u8]| {
+        std::fs::write(p, data).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
+    };
+    let mk =
+        |p: &Path| std::fs::create_dir_all(p).map_err(|e| OdometryError::Io(p.to_path_buf(), e));
+    mk(&tmp.join("trajectories"))?;
+    mk(&tmp.join("plots"))?;
+    let mut files = Vec::new();
+    for d in &results {
+        let dir = tmp.join("trajectories").join(&d.name);
+        mk(&dir)?;
+        w(&dir.join("ground_truth.tum"), tum_of(&d.gt).as_bytes())?;
+        files.push(format!("trajectories/{}/ground_truth.tum", d.name));
+        for m in &d.methods {
+            w(
+                &dir.join(format!("{}.tum", m.method)),
+                tum_of(&m.traj).as_bytes(),
+            )?;
+            files.push(format!("trajectories/{}/{}.tum", d.name, m.method));
+        }
+        for (stem, plot) in [
+            ("rpe", super::plot::error_over_time(d)),
+            ("trajectories", super::plot::top_view(d)),
+        ] {
+            let base = format!("plots/{}-{stem}", d.name);
+            w(&tmp.join(format!("{base}.svg")), plot.svg().as_bytes())?;
+            w(&tmp.join(format!("{base}.png")), &plot.png())?;
+            files.push(format!("{base}.svg"));
+            files.push(format!("{base}.png"));
+        }
+    }
+    let autolabel_rows: Vec<String> = results
+        .iter()
+        .flat_map(|d| {
+            d.autolabels
+                .iter()
+                .map(move |(a, b, c, _)| format!("{a:.3},{b:.3},{c},{}", d.name))
+        })
+        .collect();
+    if !autolabel_rows.is_empty() {
+        let mut s = String::from("start_s,end_s,class,drive\n");
+        for r in &autolabel_rows {
+            s += r;
+            s.push('\n');
+        }
+        w(&tmp.join("autolabels.csv"), s.as_bytes())?;
+        files.push("autolabels.csv".into());
+    }
+    let summary = report::summary(
+        &results,
+        &cfg,
+        &rule,
+        t_max_diff,
+        &req.pipeline,
+        label_file.as_deref(),
+        req.predictions.as_deref(),
+        &files,
+    );
+    w(
+        &tmp.join("report.json"),
+        (serde_json::to_string_pretty(&summary).expect("json") + "\n").as_bytes(),
+    )?;
+    let md = report::markdown(&results, &summary);
+    w(&tmp.join("report.md"), md.as_bytes())?;
+    publish(&tmp, &req.out).map_err(|(p, e)| OdometryError::Io(p, e))?;
+    Ok(Outcome {
+        text: report::text(&results, &req.out),
+        summary,
+    })
+}
+
+fn missing_role(drive: &Drive, role: &str, needed: &str) -> OdometryError {
+    OdometryError::Config(format!(
+        "{}: no `{role}` stream, which {needed}; the drive has: {}",
+        drive.dir.display(),
+        drive
+            .manifest
+            .streams
+            .iter()
+            .map(|(n, s)| format!("{n} ({})", s.topic))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate_drive(
+    spec: &DriveSpec,
+    cfg: &OdometryConfig,
+    rule: &PairRule,
+    t_max_diff: f64,
+    sync: SyncMethod,
+    labels: Option<&Path>,
+    predictions: Option<&Path>,
+) -> Result<DriveResult, OdometryError> {
+    let drive = Drive::open(&spec.dir)?;
+    let name = drive_name(&spec.dir);
+    let gt_stream = drive
+        .streams_with_role(&cfg.reference)
+        .first()
+        .map(|(_, s)| (*s).clone())
+        .ok_or_else(|| {
+            missing_role(
+                &drive,
+                &cfg.reference,
+                "is the reference every method is scored against",
+            )
+        })?;
+    let gt_full = read_pose_stream(&drive, &gt_stream)?;
+    if gt_full.len() < 2 {
+        return Err(OdometryError::Config(format!(
+            "{}: the ground truth has {} pose(s); at least 2 are needed",
+            spec.dir.display(),
+            gt_full.len()
+        )));
+    }
+    let gt = project_xy(&gt_full);
+    let t0 = gt.stamps[0];
+    let mut sources: Vec<(Trajectory, Vec<OdomSample>)> = Vec::new();
+    for s in &cfg.sensors {
+        let st = drive
+            .streams_with_role(&s.role)
+            .first()
+            .map(|(_, s)| (*s).clone())
+            .ok_or_else(|| missing_role(&drive, &s.role, &format!("sensor `{}` reads", s.name)))?;
+        sources.push(read_odometry(&drive, &st)?);
+    }
+    let env = &cfg.environment;
+    let classes = if let Some(p) = predictions {
+        Classes::Predictions(read_predictions(p, &env.classes, &name)?)
+    } else if let Some(p) = labels {
+        let lab = |e: crate::stages::dataset::BuildError| OdometryError::File {
+            path: p.to_path_buf(),
+            detail: e.to_string(),
+        };
+        match env.source {
+            EnvironmentSource::Geojson => Classes::Regions(
+                Regions::load(p, env).map_err(lab)?,
+                Track::load(&drive, &gt_stream, env).map_err(lab)?,
+            ),
+            EnvironmentSource::Csv => {
+                Classes::Intervals(Intervals::load(p, env).map_err(lab)?, name.clone())
+            }
+        }
+    } else {
+        Classes::None
+    };
+    let class_name = |c: usize| env.classes[c].clone();
+    let mut class_seconds: BTreeMap<String, f64> = BTreeMap::new();
+    for w in gt.stamps.windows(2) {
+        if let Some((c, _)) = classes.at((w[0] * 1e9).round() as i64) {
+            *class_seconds.entry(class_name(c)).or_default() += w[1] - w[0];
+        }
+    }
+    let sensor_cfgs = cfg.sensor_configs();
+    let start = {
+        let p = &gt.poses[0];
+        [p.t[0], p.t[1], p.yaw()]
+    };
+    let run = |alpha: &dyn Fn(f64, usize) -> f64| -> Result<Fused, OdometryError> {
+        let srcs: Vec<_> = sensor_cfgs
+            .iter()
+            .cloned()
+            .zip(sources.iter().map(|s| s.1.as_slice()))
+            .collect();
+        replay(&srcs, &cfg.filter_config(), start, |t, k| alpha(t, k))
+            .map_err(|e| OdometryError::Config(format!("{}: {e}", spec.dir.display())))
+    };
+    let default_l = cfg.default_lambda();
+    let lambda_at = |t: f64| -> Vec<f64> {
+        match classes.at((t * 1e9).round() as i64) {
+            Some((c, conf)) => {
+                let l = cfg
+                    .configurations
+                    .get(&env.classes[c])
+                    .unwrap_or(&default_l);
+                // With a confidence, α blends the class's configuration with the default one.
+                l.iter()
+                    .zip(&default_l)
+                    .map(|(a, d)| conf * a + (1.0 - conf) * d)
+                    .collect()
+            }
+            None => default_l.clone(),
+        }
+    };
+    let mut trajs: Vec<(String, Trajectory, Option<BTreeMap<String, SensorCounts>>)> = Vec::new();
+    for (s, (traj, _)) in cfg.sensors.iter().zip(&sources) {
+        trajs.push((s.name.clone(), project_xy(traj), None));
+    }
+    let counts = |f: &Fused| {
+        Some(
+            cfg.sensors
+                .iter()
+                .map(|s| s.name.clone())
+                .zip(f.counts.iter().cloned())
+                .collect(),
+        )
+    };
+    let rigid = run(&|_, _| 1.0)?;
+    trajs.push(("rigid_ekf".into(), fused_traj(&rigid), counts(&rigid)));
+    let has_classes = !matches!(classes, Classes::None) && !cfg.configurations.is_empty();
+    if has_classes {
+        let easf = run(&|t, k| lambda_at(t)[k])?;
+        trajs.push(("easf".into(), fused_traj(&easf), counts(&easf)));
+    }
+    let ctx = |what: &str, e| OdometryError::Metric {
+        what: format!("{}: {what} against {}", spec.dir.display(), cfg.reference),
+        source: e,
+    };
+    let mut methods = Vec::new();
+    for (mname, traj, sensors) in trajs {
+        let a = associate(&gt, &traj, t_max_diff, 0.0, sync, false).map_err(|e| ctx(&mname, e))?;
+        let (rpe_s, ape_s, _, _) = metrics(&a.reference, &a.estimate, rule, false, Alignment::Se3)
+            .map_err(|e| ctx(&mname, e))?;
+        let ids = pair_ids(&a.estimate, rule).map_err(|e| ctx(&mname, e))?;
+        let errs = rpe(&a.reference, &a.estimate, &ids).map_err(|e| ctx(&mname, e))?;
+        let mut series = Vec::with_capacity(ids.len());
+        let mut by_class: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        for (k, &(i, j)) in ids.iter().enumerate() {
+            let ti = a.estimate.stamps[i];
+            let c = classes.at((ti * 1e9).round() as i64).map(|c| c.0);
+            if let Some(c) = c {
+                by_class
+                    .entry(class_name(c))
+                    .or_default()
+                    .push(errs.trans_m[k]);
+            }
+            series.push((
+                a.estimate.stamps[j] - t0,
+                errs.trans_m[k],
+                errs.rot_deg[k],
+                c,
+            ));
+        }
+        methods.push(MethodResult {
+            method: mname,
+            matched: a.estimate.len(),
+            rpe: rpe_s,
+            ape: ape_s,
+            per_class: by_class
+                .iter()
+                .map(|(k, v)| (k.clone(), Stats::of(v)))
+                .collect(),
+            series,
+            traj,
+            sensors,
+        });
+    }
+    let autolabels = if has_classes && cfg.autolabel.enabled {
+        autolabel(cfg, &gt, t_max_diff, &run)?
+    } else {
+        Vec::new()
+    };
+    Ok(DriveResult {
+        name,
+        route: spec.route.clone().unwrap_or_else(|| drive_name(&spec.dir)),
+        t0,
+        gt,
+        class_seconds,
+        methods,
+        autolabels,
+    })
+}
+
+/// Per segment of `segment_s`, the class whose configuration (run on the whole drive) has
+/// the lowest relative translation error over that segment against ground truth.
+fn autolabel(
+    cfg: &OdometryConfig,
+    gt: &Trajectory,
+    t_max_diff: f64,
+    run: &dyn Fn(&dyn Fn(f64, usize) -> f64) -> Result<Fused, OdometryError>,
+) -> Result<Vec<(f64, f64, String, f64)>, OdometryError> {
+    let classes: Vec<&String> = cfg
+        .environment
+        .classes
+        .iter()
+        .filter(|c| cfg.configurations.contains_key(*c))
+        .collect();
+    let mut candidates: Vec<(String, Trajectory)> = Vec::new();
+    for c in classes {
+        let l = cfg.configurations[c].clone();
+        if candidates.iter().any(|(n, _)| cfg.configurations[n] == l) {
+            continue;
+        }
+        let f = run(&|_, k| l[k])?;
+        candidates.push((c.clone(), fused_traj(&f)));
+    }
+    let mut assoc = Vec::new();
+    for (n, t) in &candidates {
+        let a = associate(gt, t, t_max_diff, 0.0, SyncMethod::Nearest, false).map_err(|e| {
+            OdometryError::Metric {
+                what: format!("autolabel candidate `{n}`"),
+                source: e,
+            }
+        })?;
+        assoc.push(a);
+    }
+    let (start, end) = (gt.stamps[0], *gt.stamps.last().unwrap());
+    let seg = cfg.autolabel.segment_s;
+    let mut out = Vec::new();
+    let mut a = start;
+    while a + seg <= end + 1e-9 {
+        let b = a + seg;
+        let mut best: Option<(usize, f64)> = None;
+        for (k, asc) in assoc.iter().enumerate() {
+            let s = &asc.estimate.stamps;
+            let i = s.partition_point(|&x| x < a);
+            let j = s.partition_point(|&x| x <= b).saturating_sub(1);
+            if i >= s.len() || j <= i {
+                continue;
+            }
+            let e = ugv_algo::traj::metrics::relative_error(
+                &asc.reference.poses[i],
+                &asc.reference.poses[j],
+                &asc.estimate.poses[i],
+                &asc.estimate.poses[j],
+            )
+            .translation_norm();
+            if best.is_none_or(|(_, be)| e < be) {
+                best = Some((k, e));
+            }
+        }
+        if let Some((k, e)) = best {
+            out.push((a, b, candidates[k].0.clone(), e));
+        }
+        a = b;
+    }
+    Ok(out)
+}
+
+/// A method's table cell: mean ± std of the RPE translation.
+pub fn cell(s: &Stats) -> String {
+    format!("{:.3} ± {:.3}", s.mean, s.std)
+}
+
+/// The `report.json` fragment of one method.
+pub fn method_json(m: &MethodResult) -> Value {
+    json!({
+        "method": m.method,
+        "matched": m.matched,
+        "rpe": m.rpe,
+        "ape": m.ape,
+        "per_class": m.per_class,
+        "sensors": m.sensors,
+    })
+}

@@ -1,0 +1,51 @@
+//! `ugvdata evaluate-odometry`: replays the odometry and fusion stack of logged drives
+//! offline and scores every method against ground truth (relative displacement error after
+//! Burgard et al. 2009, evo's RPE/APE, KITTI drift), or compares two trajectory files.
+
+pub mod config;
+pub mod drive;
+pub mod plot;
+pub mod report;
+pub mod standalone;
+pub mod trajio;
+
+use std::path::PathBuf;
+
+use ugv_algo::traj::TrajError;
+
+use crate::config::ConfigError;
+use crate::store::reader::StoreError;
+
+/// What can stop an evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum OdometryError {
+    /// A file could not be read or written.
+    #[error("{0}: {1}")]
+    Io(PathBuf, #[source] std::io::Error),
+    /// A trajectory or label file is malformed.
+    #[error("{path}: {detail}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with the line or row.
+        detail: String,
+    },
+    /// A metric cannot be computed.
+    #[error("{what}: {source}")]
+    Metric {
+        /// Which comparison.
+        what: String,
+        /// Why.
+        #[source]
+        source: TrajError,
+    },
+    /// The drive store is unreadable.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// The pipeline file is unusable.
+    #[error(transparent)]
+    Pipeline(#[from] ConfigError),
+    /// An `[odometry]` value is invalid.
+    #[error("{0}")]
+    Config(String),
+}
