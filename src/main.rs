@@ -183,6 +183,9 @@ options give byte-identical files on any thread count.")]
         /// Write ray-cast truth (truth/lidar_points.csv, truth/cmd_vel.csv) for the first N seconds.
         #[arg(long, default_value_t = 0.0)]
         truth_seconds: f64,
+        /// Leave out the camera and the LiDAR (odometry, IMU, ground truth, steering only): fast drives for fusion experiments.
+        #[arg(long)]
+        odometry_only: bool,
         /// Replace an existing output directory.
         #[arg(long)]
         force: bool,
@@ -307,7 +310,7 @@ struct OdoArgs {
     #[arg(long, default_value_t = 0.01)]
     t_max_diff: f64,
     /// Seconds added to the estimate's stamps before association.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     t_offset: f64,
     /// Association: nearest stamp, or interpolation of the denser trajectory.
     #[arg(long, value_parser = ["nearest", "interpolate"], default_value = "nearest")]
@@ -714,6 +717,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
             jpeg_quality,
             start,
             truth_seconds,
+            odometry_only,
             force,
             json,
         } => {
@@ -740,6 +744,7 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
                 pcap: lidar_pcap,
                 raw_image_hz: raw_images,
                 truth_seconds,
+                odometry_only,
                 ..Default::default()
             };
             if !(1..=4).contains(&camera_subsample) {

@@ -76,6 +76,7 @@ pub fn options_json(o: &SimOptions) -> serde_json::Value {
             "subsample": o.camera.subsample, "jpeg_quality": o.camera.quality,
         },
         "truth_seconds": o.truth_seconds,
+        "odometry_only": o.odometry_only,
         "jpeg_encoder": ugv_sim::sensors::jpeg::ENCODER,
     })
 }

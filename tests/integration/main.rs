@@ -5,6 +5,7 @@ mod dataset;
 mod info;
 mod ingest;
 mod lidar;
+mod odometry;
 mod peer_written;
 mod python_readers;
 mod schemas;

@@ -81,6 +81,9 @@ pub struct SimOptions {
     pub camera: CameraModel,
     /// Write ray-cast truth (`truth/`) for the first this many seconds of LiDAR.
     pub truth_seconds: f64,
+    /// Leave out the camera and the LiDAR: odometry, IMU, ground truth and steering only,
+    /// for fusion experiments (rendering is nearly all of a drive's cost).
+    pub odometry_only: bool,
 }
 
 impl Default for SimOptions {
@@ -98,6 +101,7 @@ impl Default for SimOptions {
             raw_image_hz: 0.0,
             camera: CameraModel::default(),
             truth_seconds: 0.0,
+            odometry_only: false,
         }
     }
 }
@@ -603,12 +607,12 @@ pub fn simulate(
         // 2. Camera frames and LiDAR packets of this batch, in parallel.
         let first_frame = frame_index;
         let mut last_frame = first_frame;
-        while (last_frame as f64) / 30.0 < batch_end {
+        while !opts.odometry_only && (last_frame as f64) / 30.0 < batch_end {
             last_frame += 1;
         }
         let first_packet = packet_index;
         let mut last_packet = first_packet;
-        while (last_packet as f64) * PACKET_NS * 1e-9 < batch_end {
+        while !opts.odometry_only && (last_packet as f64) * PACKET_NS * 1e-9 < batch_end {
             last_packet += 1;
         }
         let world_ref = &world;

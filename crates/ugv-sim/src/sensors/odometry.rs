@@ -77,14 +77,14 @@ impl WheelOdometry {
         let (mean, sd, skid_sd) = if off_road {
             (0.25, 0.15, 0.12)
         } else {
-            (0.0, 0.01, 0.004)
+            (0.0, 0.01, 0.002)
         };
         let tau = 0.8;
         self.slip +=
             (mean - self.slip) * dt / tau + sd * (2.0 * dt / tau).sqrt() * self.rng.normal();
         self.skid += -self.skid * dt / tau + skid_sd * (2.0 * dt / tau).sqrt() * self.rng.normal();
-        let v = s.v * (1.02 + self.slip.max(-0.1));
-        let w = s.w * 0.98 + 1.5e-4 * s.v + self.skid + 0.002 * self.rng.normal();
+        let v = s.v * (1.005 + self.slip.max(-0.1));
+        let w = s.w * 0.995 + 1.5e-4 * s.v + self.skid + 0.002 * self.rng.normal();
         let e = &mut self.est;
         let mid = e.yaw + 0.5 * w * dt;
         e.x += v * mid.cos() * dt;
