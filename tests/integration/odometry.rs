@@ -682,3 +682,77 @@ fn the_ekf_agrees_with_filterpy() {
     let out = py_check(&py, "check_filterpy.py", &[s(&file)]);
     assert!(out.contains("filterpy agrees on 600 steps"), "{out}");
 }
+
+#[test]
+fn driving_quality_measures_the_corridor_walls_per_direction() {
+    let d = tempdir();
+    let sim = d.path().join("sim");
+    let (code, _, err) = run_text(&[
+        "simulate",
+        "--world",
+        "corridor",
+        "--seconds",
+        "30",
+        "--seed",
+        "2",
+        "--camera-subsample",
+        "4",
+        "--out",
+        s(&sim),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml");
+    let store = d.path().join("drive");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        s(&sim.join("drive.bag")),
+        "--pipeline",
+        s(&recipe),
+        "--out",
+        s(&store),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let rep = d.path().join("rep");
+    let (code, out) = run_json(&[
+        "evaluate-odometry",
+        "--pipeline",
+        s(&recipe),
+        "--drives",
+        s(&store),
+        "--out",
+        s(&rep),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert_valid(
+        &validator("odometry-report.schema.json"),
+        &out,
+        "report.json",
+    );
+    let q = &out["drives"][0]["driving_quality"];
+    let all = &q["all"];
+    let scans = all["scans"].as_u64().unwrap();
+    assert!(
+        (280..=300).contains(&scans),
+        "{scans} scans in 30 s at 10 Hz"
+    );
+    // The simulated corridor is 2.2 m wide; cans and people only ever make it narrower.
+    let width = stat(all, &["left", "mean_m"]) + stat(all, &["right", "mean_m"]);
+    assert!((1.8..=2.25).contains(&width), "left + right = {width}");
+    for side in ["left", "right"] {
+        let v = stat(all, &[side, "variance_m2"]);
+        assert!(v > 1e-5 && v < 0.2, "{side} variance {v}");
+        assert!(stat(all, &[side, "max_m"]) <= 3.0);
+    }
+    // The first lap runs one way round; every moving scan has a direction.
+    let dirs: u64 = ["counterclockwise", "clockwise", "stopped"]
+        .iter()
+        .filter_map(|k| q[*k]["scans"].as_u64())
+        .sum();
+    assert_eq!(dirs, scans);
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    assert!(
+        md.contains("Driving quality") && md.contains("| all |"),
+        "{md}"
+    );
+}

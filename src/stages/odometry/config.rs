@@ -37,6 +37,8 @@ pub struct OdometryConfig {
     pub configurations: BTreeMap<String, Vec<f64>>,
     /// Per-segment choice of the best configuration against ground truth.
     pub autolabel: AutolabelSection,
+    /// Wall-distance variance from the LiDAR (the steering study's score).
+    pub driving_quality: super::quality::QualityConfig,
 }
 
 /// `[odometry.filter]`.
@@ -132,6 +134,7 @@ impl Default for OdometryConfig {
             environment: EnvironmentConfig::default(),
             configurations: BTreeMap::new(),
             autolabel: AutolabelSection::default(),
+            driving_quality: Default::default(),
         }
     }
 }
@@ -225,6 +228,15 @@ impl OdometryConfig {
                     l
                 ));
             }
+        }
+        let q = &self.driving_quality;
+        if !(q.x_band_m[0] < q.x_band_m[1] && q.z_band_m[0] < q.z_band_m[1])
+            || !(q.min_range_m >= 0.0)
+        {
+            return bad(
+                "driving_quality",
+                "x_band_m and z_band_m as [low, high] with low < high, min_range_m ≥ 0",
+            );
         }
         if !(self.autolabel.segment_s > 0.0 && self.autolabel.segment_s.is_finite()) {
             return bad("autolabel.segment_s", "a number > 0");

@@ -96,6 +96,8 @@ pub struct DriveResult {
     pub methods: Vec<MethodResult>,
     /// Per-segment best configuration.
     pub autolabels: Vec<(f64, f64, String, f64)>,
+    /// Wall-distance scores by direction of travel, when configured.
+    pub quality: Option<BTreeMap<String, super::quality::Direction>>,
 }
 
 /// Environment class (and confidence) at a time.
@@ -515,6 +517,15 @@ fn evaluate_drive(
     } else {
         Vec::new()
     };
+    let quality = if cfg.driving_quality.enabled {
+        Some(super::quality::evaluate(
+            &drive,
+            &cfg.driving_quality,
+            Some(&gt),
+        )?)
+    } else {
+        None
+    };
     Ok(DriveResult {
         name,
         route: spec.route.clone().unwrap_or_else(|| drive_name(&spec.dir)),
@@ -523,6 +534,7 @@ fn evaluate_drive(
         class_seconds,
         methods,
         autolabels,
+        quality,
     })
 }
 

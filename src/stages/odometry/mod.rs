@@ -5,6 +5,7 @@
 pub mod config;
 pub mod drive;
 pub mod plot;
+pub mod quality;
 pub mod report;
 pub mod standalone;
 pub mod trajio;

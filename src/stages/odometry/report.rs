@@ -102,6 +102,7 @@ pub fn summary(
                 "class_seconds": d.class_seconds,
                 "methods": d.methods.iter().map(method_json).collect::<Vec<_>>(),
                 "autolabel_segments": d.autolabels.len(),
+                "driving_quality": d.quality,
             })
         })
         .collect();
@@ -222,6 +223,15 @@ pub fn markdown(results: &[DriveResult], summary: &Value) -> String {
                 m.rpe.rot_deg.std,
                 m.ape.trans_m.rmse
             );
+        }
+        if let Some(q) = &d.quality {
+            s += "\nDriving quality (minimum wall distance per LiDAR scan; variance lower is steadier):\n\n| direction | scans | left mean (m) | left variance (m²) | right mean (m) | right variance (m²) |\n| --- | ---: | ---: | ---: | ---: | ---: |\n";
+            for (k, v) in q {
+                s += &format!(
+                    "| {k} | {} | {:.3} | {:.5} | {:.3} | {:.5} |\n",
+                    v.scans, v.left.mean_m, v.left.variance_m2, v.right.mean_m, v.right.variance_m2
+                );
+            }
         }
         if !d.class_seconds.is_empty() {
             s += "\nTime per class: ";
