@@ -388,3 +388,9 @@ PY
 for t in ros1bag pcap msg_definition msg_decode; do
     printf '%-15s %5d files %8d KiB\n' "$t" "$(ls "$here/corpus/$t" | wc -l)" "$(du -sk "$here/corpus/$t" | cut -f1)"
 done
+
+# trajfile: small hand-written TUM and KITTI files (headers, separators, a bad line).
+mkdir -p "$here/corpus/trajfile"
+printf '# timestamp tx ty tz qx qy qz qw\n0.0 0 0 0 0 0 0 1\n0.1 0.1 0 0 0 0 0.05 0.9987\n' > "$here/corpus/trajfile/seed-tum"
+printf '1,2,3,4,0,0,0,1\n2\t2\t3\t4\t0\t0\t0\t1\n3 2 3 nan 0 0 0 1\n' > "$here/corpus/trajfile/seed-tum-mixed"
+printf '1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1.5 0 1 0 0 0 0 1 0\n' > "$here/corpus/trajfile/seed-kitti"

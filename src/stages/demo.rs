@@ -13,12 +13,14 @@ use ugv_sim::world::WorldKind;
 use ugv_sim::SimOptions;
 
 use crate::config::PipelineConfig;
-use crate::stages::{dataset, ingest, lidar, simulate};
+use crate::stages::{dataset, ingest, lidar, odometry, simulate};
 
 /// The corridor recipe, as shipped in `pipelines/`.
 pub const CORRIDOR_PIPELINE: &str = include_str!("../../pipelines/corridor-steering.toml");
 /// The campus recipe, as shipped in `pipelines/`.
 pub const CAMPUS_PIPELINE: &str = include_str!("../../pipelines/campus-environment.toml");
+/// The campus fusion recipe, as shipped in `pipelines/`.
+pub const ODOMETRY_PIPELINE: &str = include_str!("../../pipelines/campus-odometry.toml");
 
 /// Demo options.
 #[derive(Debug, Clone)]
@@ -81,6 +83,7 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
     for (n, text) in [
         ("corridor-steering.toml", CORRIDOR_PIPELINE),
         ("campus-environment.toml", CAMPUS_PIPELINE),
+        ("campus-odometry.toml", ODOMETRY_PIPELINE),
     ] {
         std::fs::write(recipes.join(n), text)
             .with_context(|| format!("writing {}", recipes.join(n).display()))?;
@@ -232,12 +235,69 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             ),
             seconds: t.elapsed().as_secs_f64(),
         });
+
+        bar.set_message(format!("evaluating the {name} odometry"));
+        let t = std::time::Instant::now();
+        let rep_dir = out.join("reports").join(name);
+        let campus = world == WorldKind::Campus;
+        let o = odometry::drive::evaluate(&odometry::drive::Request {
+            pipeline: recipes.join(if campus {
+                "campus-odometry.toml"
+            } else {
+                recipe
+            }),
+            drives: vec![dataset::DriveSpec {
+                dir: drive_dir.clone(),
+                route: campus.then(|| route.to_string()),
+            }],
+            out: rep_dir.clone(),
+            labels: campus.then(|| raw.join("regions.geojson")),
+            predictions: None,
+            // The study's 10 s pairs, shortened for demo drives too short to hold them.
+            rule: (req.seconds < 30.0).then(|| ugv_algo::traj::metrics::PairRule {
+                delta: req.seconds / 3.0,
+                unit: ugv_algo::traj::metrics::DeltaUnit::Seconds,
+                all_pairs: true,
+                rel_tol: 0.1,
+            }),
+            t_max_diff: 0.01,
+        })
+        .with_context(|| format!("evaluating the {name} odometry"))?;
+        let d = &o.summary["drives"][0];
+        let mut parts: Vec<String> = d["methods"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|m| {
+                format!(
+                    "{} {:.2}",
+                    m["method"].as_str().unwrap_or(""),
+                    m["rpe"]["trans_m"]["mean"].as_f64().unwrap_or(f64::NAN)
+                )
+            })
+            .collect();
+        let delta = o.summary["metric"]["delta"].as_f64().unwrap_or(10.0);
+        parts[0] = format!("RPE {delta:.3} s (m): {}", parts[0]);
+        if let Some(q) = d["driving_quality"]["all"].as_object() {
+            parts.push(format!(
+                "wall-distance variance L {:.4} / R {:.4} m²",
+                q["left"]["variance_m2"].as_f64().unwrap_or(f64::NAN),
+                q["right"]["variance_m2"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
+        steps.push(DemoStep {
+            stage: "evaluate-odometry".into(),
+            drive: name.into(),
+            output: rep_dir.display().to_string(),
+            result: parts.join(", "),
+            seconds: t.elapsed().as_secs_f64(),
+        });
     }
     let report = DemoReport {
         seed,
         out: out.display().to_string(),
         steps,
-        pending_stages: vec!["evaluate-odometry".into(), "release".into()],
+        pending_stages: vec!["release".into()],
     };
     let p = out.join("demo.json");
     std::fs::write(&p, serde_json::to_string_pretty(&report)? + "\n")

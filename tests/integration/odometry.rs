@@ -83,6 +83,17 @@ fn stat(v: &serde_json::Value, path: &[&str]) -> f64 {
     x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
 }
 
+/// (name in the reference file, est, ref, format, extra args, RPE key, APE key).
+type Case<'a> = (
+    &'a str,
+    &'a str,
+    &'a str,
+    &'a str,
+    &'a [&'a str],
+    &'a str,
+    &'a str,
+);
+
 #[test]
 fn standalone_reproduces_evo_reference_numbers_on_tum_and_kitti() {
     let Some(shared) = shared() else { return };
@@ -92,8 +103,7 @@ fn standalone_reproduces_evo_reference_numbers_on_tum_and_kitti() {
     )
     .unwrap();
     let v = validator("odometry-metrics.schema.json");
-    // (name in the reference file, est, ref, format, extra args, key prefix for RPE, key for APE)
-    let cases: [(&str, &str, &str, &str, &[&str], &str, &str); 6] = [
+    let cases: [Case; 6] = [
         (
             "fr1_xyz_rgbdslam",
             "freiburg1_xyz-rgbdslam.txt",

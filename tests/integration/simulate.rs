@@ -312,9 +312,11 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         ("ingest", "corridor"),
         ("lidar", "corridor"),
         ("build-dataset", "corridor"),
+        ("evaluate-odometry", "corridor"),
         ("simulate", "campus"),
         ("ingest", "campus"),
         ("build-dataset", "campus"),
+        ("evaluate-odometry", "campus"),
     ];
     assert_eq!(steps, want.map(|(a, b)| (a.to_string(), b.to_string())));
     for s in j["steps"].as_array().unwrap() {
@@ -324,6 +326,18 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
     assert!(out.join("lidar/corridor/scans.json").exists());
     assert!(out.join("datasets/corridor/train-000000.tar").exists());
     assert!(out.join("datasets/campus/manifest.json").exists());
+    let rep: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("reports/campus/report.json")).unwrap(),
+    )
+    .unwrap();
+    let methods: Vec<&str> = rep["drives"][0]["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(methods, ["wheel", "vo", "rigid_ekf", "easf"]);
+    assert!(out.join("reports/corridor/report.md").exists());
     // A second run replaces the first; a foreign directory is refused.
     let (code, _) = run_json(&[
         "demo",

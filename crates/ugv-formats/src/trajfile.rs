@@ -74,10 +74,7 @@ fn fields<const N: usize>(
 ) -> Result<[f64; N], TrajFileError> {
     let mut out = [0.0; N];
     let mut k = 0;
-    for f in l
-        .split(|c: char| c == ' ' || c == '\t' || c == ',')
-        .filter(|f| !f.is_empty())
-    {
+    for f in l.split([' ', '\t', ',']).filter(|f| !f.is_empty()) {
         if k < N {
             out[k] = match f.parse::<f64>() {
                 Ok(v) if v.is_finite() => v,

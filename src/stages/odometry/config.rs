@@ -196,7 +196,7 @@ impl OdometryConfig {
             if names.contains(&s.name.as_str()) {
                 return bad("sensors", &format!("name `{}` appears twice", s.name));
             }
-            if s.gate.is_some_and(|g| !(g > 0.0)) {
+            if s.gate.is_some_and(|g| g.is_nan() || g <= 0.0) {
                 return bad("sensors.gate", "a number of standard deviations > 0");
             }
             names.push(&s.name);
@@ -230,8 +230,10 @@ impl OdometryConfig {
             }
         }
         let q = &self.driving_quality;
-        if !(q.x_band_m[0] < q.x_band_m[1] && q.z_band_m[0] < q.z_band_m[1])
-            || !(q.min_range_m >= 0.0)
+        if !(q.x_band_m[0] < q.x_band_m[1]
+            && q.z_band_m[0] < q.z_band_m[1]
+            && q.min_range_m >= 0.0
+            && q.max_wall_m > 0.0)
         {
             return bad(
                 "driving_quality",

@@ -25,6 +25,11 @@ use crate::stages::dataset::labels::{label_path, Intervals, Regions, Track};
 use crate::stages::dataset::DriveSpec;
 use crate::store::reader::Drive;
 
+/// Filter bookkeeping per sensor name.
+type Counts = BTreeMap<String, SensorCounts>;
+/// Runs the filter with an α(t, sensor) function.
+type Runner<'a> = dyn Fn(&dyn Fn(f64, usize) -> f64) -> Result<Fused, OdometryError> + 'a;
+
 /// Schema id of `report.json`.
 pub const SCHEMA: &str = "ugvdata/odometry-report/1";
 
@@ -429,7 +434,7 @@ fn evaluate_drive(
             .cloned()
             .zip(sources.iter().map(|s| s.1.as_slice()))
             .collect();
-        replay(&srcs, &cfg.filter_config(), start, |t, k| alpha(t, k))
+        replay(&srcs, &cfg.filter_config(), start, alpha)
             .map_err(|e| OdometryError::Config(format!("{}: {e}", spec.dir.display())))
     };
     let default_l = cfg.default_lambda();
@@ -449,7 +454,7 @@ fn evaluate_drive(
             None => default_l.clone(),
         }
     };
-    let mut trajs: Vec<(String, Trajectory, Option<BTreeMap<String, SensorCounts>>)> = Vec::new();
+    let mut trajs: Vec<(String, Trajectory, Option<Counts>)> = Vec::new();
     for (s, (traj, _)) in cfg.sensors.iter().zip(&sources) {
         trajs.push((s.name.clone(), project_xy(traj), None));
     }
@@ -544,7 +549,7 @@ fn autolabel(
     cfg: &OdometryConfig,
     gt: &Trajectory,
     t_max_diff: f64,
-    run: &dyn Fn(&dyn Fn(f64, usize) -> f64) -> Result<Fused, OdometryError>,
+    run: &Runner,
 ) -> Result<Vec<(f64, f64, String, f64)>, OdometryError> {
     let classes: Vec<&String> = cfg
         .environment

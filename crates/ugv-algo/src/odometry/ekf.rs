@@ -134,7 +134,7 @@ impl Ekf {
         }
         let d2 = (y.transpose() * &si * &y)[(0, 0)];
         if let Some(g) = gate {
-            if !(d2 <= g * g) {
+            if d2.is_nan() || d2 > g * g {
                 return Update::Rejected { d2 };
             }
         }

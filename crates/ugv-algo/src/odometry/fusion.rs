@@ -254,10 +254,10 @@ impl Plan {
                 let dyaw = wrap(s.pose[2] - p.pose[2]);
                 // Integrated odometry's covariance grows: the increment's is the difference.
                 // Where it does not grow, the current covariance stands in for it.
-                let mut inc = [[0.0; 3]; 3];
-                for a in 0..3 {
-                    for b in 0..3 {
-                        inc[a][b] = s.pose_cov[a][b] - p.pose_cov[a][b];
+                let mut inc = s.pose_cov;
+                for (row, prow) in inc.iter_mut().zip(&p.pose_cov) {
+                    for (v, pv) in row.iter_mut().zip(prow) {
+                        *v -= pv;
                     }
                 }
                 if !(0..3).all(|k| inc[k][k] > 0.0) {
