@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use ugvdata::config::PipelineConfig;
 use ugvdata::exit;
-use ugvdata::stages::{dataset, demo, info, ingest, lidar, odometry, simulate};
+use ugvdata::stages::{dataset, demo, info, ingest, lidar, odometry, release, simulate};
 
 #[derive(Parser)]
 #[command(
@@ -130,6 +130,54 @@ environment-aware fusion (λ per class from --labels or --predictions) and write
 report.json, SVG/PNG plots and every trajectory as TUM."
     )]
     EvaluateOdometry(OdoArgs),
+    /// Publish a built dataset as a versioned, checksummed, documented release (staged, verified, then renamed).
+    #[command(after_help = "Examples:\n  \
+ugvdata release --dataset datasets/steer --version 1.0.0 --out releases --license CC-BY-4.0\n  \
+ugvdata release --dataset datasets/steer2 --version 1.1.0 --out releases --license CC-BY-4.0 --previous releases/corridor-steering-1.0.0\n\n\
+Writes <out>/<name>-<version>/ with the shards, manifest.json, stats.json, index.parquet, the JSON \
+Schemas, LICENSE, a dataset card README.md, release.json, CHANGELOG.md (with --previous) and \
+SHA256SUMS (checkable with `sha256sum -c`). Everything is staged and verified beside the target \
+first; an existing version is never overwritten.")]
+    Release {
+        /// Dataset directory from build-dataset.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Semantic version X.Y.Z.
+        #[arg(long)]
+        version: String,
+        /// Directory that holds releases.
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Previous release, for the changelog.
+        #[arg(long)]
+        previous: Option<PathBuf>,
+        /// SPDX licence id of the data (e.g. CC-BY-4.0, CC0-1.0).
+        #[arg(long)]
+        license: Option<String>,
+        /// A licence text to ship as LICENSE.
+        #[arg(long)]
+        license_file: Option<PathBuf>,
+        /// Release name [default: the pipeline's name].
+        #[arg(long)]
+        name: Option<String>,
+        /// Print a machine-readable JSON summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check a release (or a dataset directory) byte for byte: SHA256SUMS, manifest, every shard re-read.
+    #[command(after_help = "Examples:\n  \
+ugvdata verify releases/corridor-steering-1.0.0\n  \
+ugvdata verify datasets/steer --json | jq .problems\n\n\
+Every file is checked against SHA256SUMS (none missing, none extra) and every shard against the \
+manifest (size, sha256, sample count, first/last key), and re-read to its last sample. Names the \
+first bad file and sample. Exit 1 on any mismatch.")]
+    Verify {
+        /// Release or dataset directory.
+        path: PathBuf,
+        /// Print a machine-readable JSON report.
+        #[arg(long)]
+        json: bool,
+    },
     /// Simulate a drive (corridor or campus world) in real log formats: bag, MCAP, pcap, TUM.
     #[command(after_help = "Examples:\n  \
 ugvdata simulate --world corridor --seconds 120 --seed 7 --out sim/corridor --lidar-pcap\n  \
@@ -633,6 +681,61 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
             Ok(exit::OK)
         }
         Command::EvaluateOdometry(a) => evaluate_odometry(a),
+        Command::Release {
+            dataset,
+            version,
+            out,
+            previous,
+            license,
+            license_file,
+            name,
+            json,
+        } => {
+            let o = release::release(&release::ReleaseRequest {
+                dataset,
+                version,
+                out,
+                previous,
+                license,
+                license_file,
+                name,
+            })?;
+            if json {
+                print_out(&(serde_json::to_string_pretty(&o)? + "\n"))?;
+            } else {
+                print_out(&format!(
+                    "{}: {} {} released: {} files, {} bytes, {} samples; sha256 of SHA256SUMS {}\n",
+                    o.path, o.name, o.version, o.files, o.bytes, o.samples, o.sums_sha256
+                ))?;
+            }
+            Ok(exit::OK)
+        }
+        Command::Verify { path, json } => {
+            let r = release::verify::verify(&path);
+            if json {
+                print_out(&(serde_json::to_string_pretty(&r)? + "\n"))?;
+            } else if r.ok {
+                print_out(&format!(
+                    "{}: OK ({}: {} files, {} bytes hashed; {} shards, {} samples re-read)\n",
+                    r.path, r.kind, r.files, r.bytes, r.shards, r.samples
+                ))?;
+            } else {
+                let mut s = format!("{}: {} problem(s)\n", r.path, r.problems.len());
+                for p in &r.problems {
+                    s += &format!(
+                        "  {}{}: {}\n",
+                        p.file,
+                        p.sample
+                            .as_ref()
+                            .map(|k| format!(" (sample {k})"))
+                            .unwrap_or_default(),
+                        p.detail
+                    );
+                }
+                eprint!("{s}");
+            }
+            Ok(if r.ok { exit::OK } else { exit::ERROR })
+        }
         Command::Lidar {
             input,
             out,

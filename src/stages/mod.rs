@@ -6,4 +6,5 @@ pub mod info;
 pub mod ingest;
 pub mod lidar;
 pub mod odometry;
+pub mod release;
 pub mod simulate;

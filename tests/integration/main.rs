@@ -8,6 +8,7 @@ mod lidar;
 mod odometry;
 mod peer_written;
 mod python_readers;
+mod release;
 mod schemas;
 mod simulate;
 mod util;

@@ -1,0 +1,301 @@
+//! `ugvdata release`: a built dataset → a versioned, checksummed, documented release
+//! directory, published by plan/commit: everything is written and verified in a staging
+//! directory beside the target, then renamed into place. A version is never overwritten; a
+//! failure leaves no visible release (the staging directory stays until the next run).
+
+pub mod card;
+pub mod verify;
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use serde_json::Value;
+
+/// What to release.
+#[derive(Debug, Clone)]
+pub struct ReleaseRequest {
+    /// Dataset directory (from build-dataset).
+    pub dataset: PathBuf,
+    /// Semantic version `X.Y.Z`.
+    pub version: String,
+    /// Directory holding releases.
+    pub out: PathBuf,
+    /// The previous release, for the changelog.
+    pub previous: Option<PathBuf>,
+    /// SPDX licence id.
+    pub license: Option<String>,
+    /// A licence text to ship as LICENSE.
+    pub license_file: Option<PathBuf>,
+    /// Release name (default: the pipeline's name).
+    pub name: Option<String>,
+}
+
+/// What was published.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReleaseOutcome {
+    /// Schema id.
+    pub schema: &'static str,
+    /// The release directory.
+    pub path: String,
+    /// Name.
+    pub name: String,
+    /// Version.
+    pub version: String,
+    /// Files (as in SHA256SUMS) and their total size.
+    pub files: usize,
+    /// Bytes.
+    pub bytes: u64,
+    /// Samples.
+    pub samples: u64,
+    /// sha256 of SHA256SUMS: one value that pins the whole release.
+    pub sums_sha256: String,
+}
+
+/// Why a release was refused or failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReleaseError {
+    /// Bad arguments.
+    #[error("{0}")]
+    Usage(String),
+    /// The dataset does not verify.
+    #[error("{path}: the dataset does not verify; first problem: {file}{sample}: {detail}")]
+    BadDataset {
+        /// Dataset directory.
+        path: PathBuf,
+        /// File.
+        file: String,
+        /// Sample, when known.
+        sample: String,
+        /// What.
+        detail: String,
+    },
+    /// The version exists.
+    #[error("{0} already exists: a released version is never overwritten (release a new version)")]
+    Exists(PathBuf),
+    /// I/O.
+    #[error("{0}: {1}")]
+    Io(PathBuf, #[source] std::io::Error),
+    /// The staged release failed its own verification.
+    #[error("the staged release {path} does not verify: {file}: {detail}")]
+    Staged {
+        /// Staging directory (left for inspection).
+        path: PathBuf,
+        /// File.
+        file: String,
+        /// What.
+        detail: String,
+    },
+}
+
+/// Schema id of the `--json` summary.
+pub const SCHEMA: &str = "ugvdata/release/1";
+
+/// The JSON Schemas a release ships, by file name.
+pub const SCHEMAS: [(&str, &str); 3] = [
+    (
+        "dataset-manifest.schema.json",
+        include_str!("../../../schemas/dataset-manifest.schema.json"),
+    ),
+    (
+        "dataset-stats.schema.json",
+        include_str!("../../../schemas/dataset-stats.schema.json"),
+    ),
+    (
+        "release.schema.json",
+        include_str!("../../../schemas/release.schema.json"),
+    ),
+];
+
+fn io(p: &Path) -> impl FnOnce(std::io::Error) -> ReleaseError + '_ {
+    move |e| ReleaseError::Io(p.to_path_buf(), e)
+}
+
+fn semver(v: &str) -> bool {
+    let parts: Vec<&str> = v.split('.').collect();
+    parts.len() == 3
+        && parts.iter().all(|p| {
+            !p.is_empty()
+                && p.bytes().all(|b| b.is_ascii_digit())
+                && (p.len() == 1 || !p.starts_with('0'))
+        })
+}
+
+fn sanitize(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect()
+}
+
+/// Links `src` to `dst`, copying when the file system cannot link (shards are large).
+fn link_or_copy(src: &Path, dst: &Path) -> Result<(), ReleaseError> {
+    if std::fs::hard_link(src, dst).is_err() {
+        std::fs::copy(src, dst).map_err(io(dst))?;
+    }
+    Ok(())
+}
+
+/// Publishes a release.
+pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
+    if !semver(&req.version) {
+        return Err(ReleaseError::Usage(format!(
+            "--version {}: expected a semantic version X.Y.Z (e.g. 1.0.0)",
+            req.version
+        )));
+    }
+    let check = verify::verify(&req.dataset);
+    if let Some(p) = check.problems.first() {
+        return Err(ReleaseError::BadDataset {
+            path: req.dataset.clone(),
+            file: p.file.clone(),
+            sample: p
+                .sample
+                .as_ref()
+                .map(|s| format!(" (sample {s})"))
+                .unwrap_or_default(),
+            detail: p.detail.clone(),
+        });
+    }
+    if check.kind == "release" {
+        return Err(ReleaseError::Usage(format!(
+            "{} is already a release; give the dataset directory",
+            req.dataset.display()
+        )));
+    }
+    let manifest: Value = serde_json::from_slice(
+        &std::fs::read(req.dataset.join("manifest.json")).map_err(io(&req.dataset))?,
+    )
+    .map_err(|e| ReleaseError::Usage(format!("manifest.json: {e}")))?;
+    let name = sanitize(
+        req.name
+            .as_deref()
+            .or(manifest["pipeline"]["name"].as_str())
+            .unwrap_or("dataset"),
+    );
+    let target = req.out.join(format!("{name}-{}", req.version));
+    if target.exists() {
+        return Err(ReleaseError::Exists(target));
+    }
+    let license = match (&req.license, &req.license_file) {
+        (Some(id), file) => (id.clone(), file.clone()),
+        (None, Some(f)) => ("LicenseRef-file".to_string(), Some(f.clone())),
+        (None, None) => return Err(ReleaseError::Usage("no licence: give --license SPDX-ID (e.g. CC-BY-4.0) and/or --license-file FILE; a dataset without one cannot be reused".into())),
+    };
+    let previous = match &req.previous {
+        None => None,
+        Some(p) => {
+            let v = verify::verify(p);
+            if v.kind != "release" || !v.ok {
+                return Err(ReleaseError::Usage(format!(
+                    "--previous {}: not a verified release ({})",
+                    p.display(),
+                    v.problems
+                        .first()
+                        .map(|x| format!("{}: {}", x.file, x.detail))
+                        .unwrap_or_else(|| "no SHA256SUMS".into())
+                )));
+            }
+            Some(p.clone())
+        }
+    };
+    std::fs::create_dir_all(&req.out).map_err(io(&req.out))?;
+    // A staging directory of an earlier, interrupted run of this version is stale: restart.
+    let stage = req.out.join(format!(".{name}-{}.staging", req.version));
+    if stage.exists() {
+        std::fs::remove_dir_all(&stage).map_err(io(&stage))?;
+    }
+    std::fs::create_dir_all(stage.join("schemas")).map_err(io(&stage))?;
+    let mut data_files: Vec<String> = manifest["shards"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|s| s["path"].as_str().map(String::from))
+        .collect();
+    data_files.extend(["manifest.json", "stats.json"].map(String::from));
+    if manifest["sample_index"].is_object() {
+        data_files.push("index.parquet".into());
+    }
+    for f in &data_files {
+        link_or_copy(&req.dataset.join(f), &stage.join(f))?;
+    }
+    for (f, text) in SCHEMAS {
+        std::fs::write(stage.join("schemas").join(f), text).map_err(io(&stage))?;
+    }
+    let license_text = match &license.1 {
+        Some(f) => std::fs::read_to_string(f).map_err(io(f))?,
+        None => format!(
+            "SPDX-License-Identifier: {id}\n\nThis dataset is released under {id}: https://spdx.org/licenses/{id}.html\n",
+            id = license.0
+        ),
+    };
+    std::fs::write(stage.join("LICENSE"), &license_text).map_err(io(&stage))?;
+    let stats: Value = serde_json::from_slice(
+        &std::fs::read(req.dataset.join("stats.json")).map_err(io(&req.dataset))?,
+    )
+    .unwrap_or(Value::Null);
+    let info = serde_json::json!({
+        "schema": SCHEMA,
+        "name": name,
+        "version": req.version,
+        "license": license.0,
+        "dataset_inputs_hash": manifest["inputs_hash"],
+        "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
+        "samples": manifest["samples"],
+        "previous": previous.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()),
+    });
+    std::fs::write(
+        stage.join("release.json"),
+        serde_json::to_string_pretty(&info).expect("json") + "\n",
+    )
+    .map_err(io(&stage))?;
+    std::fs::write(
+        stage.join("README.md"),
+        card::card(&name, &req.version, &license.0, &manifest, &stats),
+    )
+    .map_err(io(&stage))?;
+    if let Some(p) = &previous {
+        let text = card::changelog(p, &stage, &req.version, &manifest).map_err(io(p))?;
+        std::fs::write(stage.join("CHANGELOG.md"), text).map_err(io(&stage))?;
+    }
+    // SHA256SUMS last, over every other file, in sorted order (`sha256sum -c` reads it).
+    let mut sums = String::new();
+    let mut bytes = 0;
+    let files = verify::files_under(&stage).map_err(io(&stage))?;
+    for f in &files {
+        let (h, n) = verify::sha256_file(&stage.join(f)).map_err(io(&stage))?;
+        bytes += n;
+        sums += &format!("{h}  {f}\n");
+    }
+    std::fs::write(stage.join("SHA256SUMS"), &sums).map_err(io(&stage))?;
+    let check = verify::verify(&stage);
+    if let Some(p) = check.problems.first() {
+        return Err(ReleaseError::Staged {
+            path: stage,
+            file: p.file.clone(),
+            detail: p.detail.clone(),
+        });
+    }
+    // A test hook: stop as a crash would, after staging and before the commit.
+    if std::env::var_os("UGVDATA_RELEASE_CRASH_BEFORE_COMMIT").is_some() {
+        std::process::exit(70);
+    }
+    if target.exists() {
+        return Err(ReleaseError::Exists(target));
+    }
+    std::fs::rename(&stage, &target).map_err(io(&target))?;
+    Ok(ReleaseOutcome {
+        schema: SCHEMA,
+        path: target.display().to_string(),
+        name,
+        version: req.version.clone(),
+        files: files.len(),
+        bytes,
+        samples: manifest["samples"].as_u64().unwrap_or(0),
+        sums_sha256: crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(sums.as_bytes())),
+    })
+}

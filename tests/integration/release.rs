@@ -1,0 +1,341 @@
+//! `ugvdata release` and `ugvdata verify`: a release checks with `sha256sum -c`, a flipped
+//! byte in any file, a truncated shard, a missing or extra file are caught, a crash before the
+//! commit leaves no visible release, and the Python loading example runs on it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::schemas::{assert_valid, validator};
+use crate::util::{run_json, run_text, tempdir};
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A small corridor dataset (simulated, ingested, built).
+fn dataset(root: &Path, seconds: &str) -> PathBuf {
+    let sim = root.join(format!("sim{seconds}"));
+    let (code, _, err) = run_text(&[
+        "simulate",
+        "--world",
+        "corridor",
+        "--seconds",
+        seconds,
+        "--seed",
+        "4",
+        "--camera-subsample",
+        "4",
+        "--out",
+        s(&sim),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml");
+    let drive = root.join(format!("drive{seconds}"));
+    let (code, _, err) = run_text(&[
+        "ingest",
+        s(&sim.join("drive.bag")),
+        "--pipeline",
+        s(&recipe),
+        "--out",
+        s(&drive),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let ds = root.join(format!("ds{seconds}"));
+    let (code, _, err) = run_text(&[
+        "build-dataset",
+        "--pipeline",
+        s(&recipe),
+        "--drives",
+        s(&drive),
+        "--out",
+        s(&ds),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    ds
+}
+
+/// A byte-for-byte copy (no hard links), so damage stays in the copy.
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let t = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_tree(&p, &t);
+        } else {
+            std::fs::write(&t, std::fs::read(&p).unwrap()).unwrap();
+        }
+    }
+}
+
+fn verify_fails(dir: &Path) -> (serde_json::Value, String) {
+    let (code, out, err) = run_text(&["verify", s(dir), "--json"]);
+    assert_eq!(code, 1, "{out}{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["ok"], false);
+    let (code, _, text) = run_text(&["verify", s(dir)]);
+    assert_eq!(code, 1);
+    (v, text)
+}
+
+#[test]
+fn release_verifies_and_every_kind_of_damage_is_caught() {
+    let d = tempdir();
+    let ds = dataset(d.path(), "12");
+    let rels = d.path().join("releases");
+    let (code, out) = run_json(&[
+        "release",
+        "--dataset",
+        s(&ds),
+        "--version",
+        "1.0.0",
+        "--out",
+        s(&rels),
+        "--license",
+        "CC-BY-4.0",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let rel = PathBuf::from(out["path"].as_str().unwrap());
+    assert_eq!(rel, rels.join("corridor-steering-1.0.0"));
+    // sha256sum reads SHA256SUMS as written.
+    let o = Command::new("sha256sum")
+        .arg("-c")
+        .arg("SHA256SUMS")
+        .current_dir(&rel)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let (code, v) = run_json(&["verify", s(&rel), "--json"]);
+    assert_eq!(code, 0, "{v}");
+    assert_valid(&validator("verify.schema.json"), &v, "verify --json");
+    assert_eq!(v["kind"], "release");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rel.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        v["samples"].as_u64().unwrap(),
+        2 * manifest["samples"].as_u64().unwrap(),
+        "tar and parquet both re-read"
+    );
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rel.join("release.json")).unwrap()).unwrap();
+    assert_valid(&validator("release.schema.json"), &info, "release.json");
+    assert_eq!(info["license"], "CC-BY-4.0");
+    let card = std::fs::read_to_string(rel.join("README.md")).unwrap();
+    for section in [
+        "## Motivation",
+        "## Composition",
+        "## Collection",
+        "## Preprocessing",
+        "## Intended uses",
+        "## Citation",
+        "## Known limitations",
+    ] {
+        assert!(card.contains(section), "{section} missing from the card");
+    }
+    assert!(
+        card.contains(&format!("| train | {} |", manifest["samples"])),
+        "{card}"
+    );
+    assert!(std::fs::read_to_string(rel.join("LICENSE"))
+        .unwrap()
+        .contains("CC-BY-4.0"));
+    for f in ["dataset-manifest.schema.json", "dataset-stats.schema.json"] {
+        assert!(rel.join("schemas").join(f).is_file());
+    }
+
+    // One flipped byte in each file of the release, in a fresh copy each time.
+    let files: Vec<String> = std::fs::read_to_string(rel.join("SHA256SUMS"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split_once("  ").unwrap().1.to_string())
+        .chain(["SHA256SUMS".to_string()])
+        .collect();
+    assert!(files.len() >= 10, "{files:?}");
+    for (k, f) in files.iter().enumerate() {
+        let c = d.path().join(format!("flip{k}"));
+        copy_tree(&rel, &c);
+        let p = c.join(f);
+        let mut b = std::fs::read(&p).unwrap();
+        let i = b.len() / 2;
+        b[i] ^= 0x01;
+        std::fs::write(&p, &b).unwrap();
+        let (v, text) = verify_fails(&c);
+        if f != "SHA256SUMS" {
+            assert_eq!(v["problems"][0]["file"], f.as_str(), "{f}: {text}");
+        }
+        assert!(
+            text.contains(f.as_str()) || f == "SHA256SUMS",
+            "{f}: {text}"
+        );
+    }
+    // A truncated shard names the shard and the last sample read.
+    let c = d.path().join("trunc");
+    copy_tree(&rel, &c);
+    let tar = c.join("train-000000.tar");
+    let b = std::fs::read(&tar).unwrap();
+    std::fs::write(&tar, &b[..b.len() * 2 / 3]).unwrap();
+    let (v, _) = verify_fails(&c);
+    let p: Vec<&serde_json::Value> = v["problems"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["file"] == "train-000000.tar")
+        .collect();
+    assert!(
+        p.iter()
+            .any(|p| p["detail"].as_str().unwrap().contains("needs") && p["sample"].is_string()),
+        "{v}"
+    );
+    // Missing and extra files.
+    let c = d.path().join("missing");
+    copy_tree(&rel, &c);
+    std::fs::remove_file(c.join("stats.json")).unwrap();
+    let (_, text) = verify_fails(&c);
+    assert!(
+        text.contains("stats.json: listed in SHA256SUMS but missing"),
+        "{text}"
+    );
+    let c = d.path().join("extra");
+    copy_tree(&rel, &c);
+    std::fs::write(c.join("notes.txt"), "hello").unwrap();
+    let (_, text) = verify_fails(&c);
+    assert!(
+        text.contains("notes.txt: not listed in SHA256SUMS (an extra file)"),
+        "{text}"
+    );
+    // The dataset directory itself verifies without SHA256SUMS, and catches damage too.
+    let (code, v) = run_json(&["verify", s(&ds), "--json"]);
+    assert_eq!((code, v["kind"].as_str()), (0, Some("dataset")), "{v}");
+
+    // Never overwritten; bad versions and missing licences are refused.
+    let (code, _, e) = run_text(&[
+        "release",
+        "--dataset",
+        s(&ds),
+        "--version",
+        "1.0.0",
+        "--out",
+        s(&rels),
+        "--license",
+        "CC-BY-4.0",
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        e.contains("already exists: a released version is never overwritten"),
+        "{e}"
+    );
+    let (code, _, e) = run_text(&[
+        "release",
+        "--dataset",
+        s(&ds),
+        "--version",
+        "1.0",
+        "--out",
+        s(&rels),
+        "--license",
+        "CC-BY-4.0",
+    ]);
+    assert!(
+        code == 1 && e.contains("expected a semantic version X.Y.Z"),
+        "{e}"
+    );
+    let (code, _, e) = run_text(&[
+        "release",
+        "--dataset",
+        s(&ds),
+        "--version",
+        "1.0.1",
+        "--out",
+        s(&rels),
+    ]);
+    assert!(code == 1 && e.contains("no licence"), "{e}");
+
+    // A crash after staging leaves the staging directory and no release; a re-run publishes.
+    let o = Command::new(env!("CARGO_BIN_EXE_ugvdata"))
+        .args([
+            "release",
+            "--dataset",
+            s(&ds),
+            "--version",
+            "1.1.0",
+            "--out",
+            s(&rels),
+            "--license",
+            "CC-BY-4.0",
+            "--previous",
+            s(&rel),
+        ])
+        .env("UGVDATA_RELEASE_CRASH_BEFORE_COMMIT", "1")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(70));
+    assert!(!rels.join("corridor-steering-1.1.0").exists());
+    assert!(rels.join(".corridor-steering-1.1.0.staging").is_dir());
+    let (code, out) = run_json(&[
+        "release",
+        "--dataset",
+        s(&ds),
+        "--version",
+        "1.1.0",
+        "--out",
+        s(&rels),
+        "--license",
+        "CC-BY-4.0",
+        "--previous",
+        s(&rel),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert!(!rels.join(".corridor-steering-1.1.0.staging").exists());
+    let rel2 = rels.join("corridor-steering-1.1.0");
+    let log = std::fs::read_to_string(rel2.join("CHANGELOG.md")).unwrap();
+    assert!(
+        log.contains("since 1.0.0")
+            && log.contains("inputs hash is unchanged")
+            && log.contains("- changed: `README.md`, `release.json`"),
+        "{log}"
+    );
+    let (code, _) = run_json(&["verify", s(&rel2), "--json"]);
+    assert_eq!(code, 0);
+    // Shards are the same bytes as in 1.0.0.
+    assert_eq!(
+        std::fs::read(rel2.join("train-000000.tar")).unwrap(),
+        std::fs::read(rel.join("train-000000.tar")).unwrap()
+    );
+
+    // The documented loading example (numpy and the standard library only).
+    let Ok(py) = std::env::var("UGVDATA_PYTHON") else {
+        eprintln!("note: UGVDATA_PYTHON is not set; the loading example is not run");
+        return;
+    };
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/examples/load_release.py");
+    let src = std::fs::read_to_string(&example).unwrap();
+    for l in src
+        .lines()
+        .filter(|l| l.starts_with("import ") || l.starts_with("from "))
+    {
+        let m = l.split_whitespace().nth(1).unwrap();
+        assert!(
+            [
+                "argparse", "hashlib", "io", "json", "struct", "sys", "tarfile", "zlib", "pathlib",
+                "numpy"
+            ]
+            .contains(&m),
+            "the example imports {m}"
+        );
+    }
+    let o = Command::new(py).arg(&example).arg(&rel2).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["samples"], manifest["samples"]);
+    assert_eq!(v["schedule_checked"], manifest["samples"]);
+    for c in 0..3 {
+        assert!(
+            v["train_rgb_mean"][c].as_f64().unwrap().abs() < 1e-6
+                && (v["train_rgb_std"][c].as_f64().unwrap() - 1.0).abs() < 1e-6,
+            "{v}"
+        );
+    }
+    assert!(v["train_range_mean"].as_f64().unwrap().abs() < 1e-6, "{v}");
+}
