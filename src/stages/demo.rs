@@ -13,7 +13,7 @@ use ugv_sim::world::WorldKind;
 use ugv_sim::SimOptions;
 
 use crate::config::PipelineConfig;
-use crate::stages::{dataset, ingest, lidar, odometry, simulate};
+use crate::stages::{dataset, ingest, lidar, odometry, release, simulate};
 
 /// The corridor recipe, as shipped in `pipelines/`.
 pub const CORRIDOR_PIPELINE: &str = include_str!("../../pipelines/corridor-steering.toml");
@@ -293,11 +293,42 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             seconds: t.elapsed().as_secs_f64(),
         });
     }
+    bar.set_message("releasing the corridor dataset");
+    let t = std::time::Instant::now();
+    let rels = out.join("releases");
+    if rels.exists() {
+        std::fs::remove_dir_all(&rels).with_context(|| format!("clearing {}", rels.display()))?;
+    }
+    let o = release::release(&release::ReleaseRequest {
+        dataset: out.join("datasets").join("corridor"),
+        version: "0.1.0".into(),
+        out: rels.clone(),
+        previous: None,
+        license: Some("CC0-1.0".into()),
+        license_file: None,
+        name: None,
+    })
+    .context("releasing the corridor dataset")?;
+    let v = release::verify::verify(Path::new(&o.path));
+    steps.push(DemoStep {
+        stage: "release".into(),
+        drive: "corridor".into(),
+        output: o.path.clone(),
+        result: format!(
+            "{} {}: {} files, SHA256SUMS sha256 {}…; verify: {}",
+            o.name,
+            o.version,
+            o.files,
+            &o.sums_sha256[..12],
+            if v.ok { "OK" } else { "FAILED" }
+        ),
+        seconds: t.elapsed().as_secs_f64(),
+    });
     let report = DemoReport {
         seed,
         out: out.display().to_string(),
         steps,
-        pending_stages: vec!["release".into()],
+        pending_stages: Vec::new(),
     };
     let p = out.join("demo.json");
     std::fs::write(&p, serde_json::to_string_pretty(&report)? + "\n")

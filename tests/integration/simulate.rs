@@ -317,6 +317,7 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         ("ingest", "campus"),
         ("build-dataset", "campus"),
         ("evaluate-odometry", "campus"),
+        ("release", "corridor"),
     ];
     assert_eq!(steps, want.map(|(a, b)| (a.to_string(), b.to_string())));
     for s in j["steps"].as_array().unwrap() {
@@ -338,6 +339,13 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         .collect();
     assert_eq!(methods, ["wheel", "vo", "rigid_ekf", "easf"]);
     assert!(out.join("reports/corridor/report.md").exists());
+    assert!(out
+        .join("releases/corridor-steering-0.1.0/SHA256SUMS")
+        .exists());
+    assert!(j["steps"].as_array().unwrap().last().unwrap()["result"]
+        .as_str()
+        .unwrap()
+        .ends_with("verify: OK"));
     // A second run replaces the first; a foreign directory is refused.
     let (code, _) = run_json(&[
         "demo",

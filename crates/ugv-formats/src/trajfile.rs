@@ -56,15 +56,27 @@ pub enum TrajFileError {
 const TUM_LAYOUT: &str = "timestamp tx ty tz qx qy qz qw";
 const KITTI_LAYOUT: &str = "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz";
 
-fn lines(bytes: &[u8]) -> Result<impl Iterator<Item = (usize, &str)>, TrajFileError> {
+/// Calls `f` with (1-based line number, trimmed text) of every data line.
+fn for_each_line(
+    bytes: &[u8],
+    first_line: usize,
+    mut f: impl FnMut(usize, &str) -> Result<(), TrajFileError>,
+) -> Result<(), TrajFileError> {
     let text = std::str::from_utf8(bytes).map_err(|e| TrajFileError::NotText {
         offset: e.valid_up_to(),
     })?;
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    Ok(text.lines().enumerate().filter_map(|(i, l)| {
+    for (i, l) in text.split('\n').enumerate() {
         let l = l.trim();
-        (!l.is_empty() && !l.starts_with('#')).then_some((i + 1, l))
-    }))
+        if !l.is_empty() && !l.starts_with('#') {
+            f(first_line + i, l)?;
+        }
+    }
+    Ok(())
+}
+
+fn is_sep(b: u8) -> bool {
+    matches!(b, b' ' | b'\t' | b',' | b'\r')
 }
 
 fn fields<const N: usize>(
@@ -74,7 +86,21 @@ fn fields<const N: usize>(
 ) -> Result<[f64; N], TrajFileError> {
     let mut out = [0.0; N];
     let mut k = 0;
-    for f in l.split([' ', '\t', ',']).filter(|f| !f.is_empty()) {
+    let b = l.as_bytes();
+    let mut i = 0;
+    while i < b.len() {
+        while i < b.len() && is_sep(b[i]) {
+            i += 1;
+        }
+        if i == b.len() {
+            break;
+        }
+        let start = i;
+        while i < b.len() && !is_sep(b[i]) {
+            i += 1;
+        }
+        // Separators are ASCII, so the slice boundaries are character boundaries.
+        let f = &l[start..i];
         if k < N {
             out[k] = match f.parse::<f64>() {
                 Ok(v) if v.is_finite() => v,
@@ -100,17 +126,35 @@ fn fields<const N: usize>(
     Ok(out)
 }
 
-/// Parses a TUM trajectory.
-pub fn parse_tum(bytes: &[u8]) -> Result<Vec<TumRow>, TrajFileError> {
+/// Parses TUM lines from `bytes`, a piece of a file whose first line is line `first_line`
+/// (so a file split at newlines can be parsed in parallel with the right line numbers).
+pub fn parse_tum_part(bytes: &[u8], first_line: usize) -> Result<Vec<TumRow>, TrajFileError> {
     let mut out = Vec::with_capacity(bytes.len() / 64);
-    for (line, l) in lines(bytes)? {
+    for_each_line(bytes, first_line, |line, l| {
         let f: [f64; 8] = fields(line, l, TUM_LAYOUT)?;
         out.push(TumRow {
             t: f[0],
             xyz: [f[1], f[2], f[3]],
             q_xyzw: [f[4], f[5], f[6], f[7]],
         });
-    }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Parses KITTI lines from a piece of a file (see [`parse_tum_part`]).
+pub fn parse_kitti_part(bytes: &[u8], first_line: usize) -> Result<Vec<[f64; 12]>, TrajFileError> {
+    let mut out = Vec::with_capacity(bytes.len() / 120);
+    for_each_line(bytes, first_line, |line, l| {
+        out.push(fields::<12>(line, l, KITTI_LAYOUT)?);
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Parses a TUM trajectory.
+pub fn parse_tum(bytes: &[u8]) -> Result<Vec<TumRow>, TrajFileError> {
+    let out = parse_tum_part(bytes, 1)?;
     if out.is_empty() {
         return Err(TrajFileError::Empty);
     }
@@ -119,10 +163,7 @@ pub fn parse_tum(bytes: &[u8]) -> Result<Vec<TumRow>, TrajFileError> {
 
 /// Parses a KITTI pose file into row-major 3×4 matrices.
 pub fn parse_kitti(bytes: &[u8]) -> Result<Vec<[f64; 12]>, TrajFileError> {
-    let mut out = Vec::with_capacity(bytes.len() / 120);
-    for (line, l) in lines(bytes)? {
-        out.push(fields::<12>(line, l, KITTI_LAYOUT)?);
-    }
+    let out = parse_kitti_part(bytes, 1)?;
     if out.is_empty() {
         return Err(TrajFileError::Empty);
     }

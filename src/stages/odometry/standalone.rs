@@ -87,6 +87,19 @@ pub struct Report {
     pub ape: ApeStats,
     /// KITTI drift over 100–800 m segments, when computed.
     pub kitti: Option<KittiJson>,
+    /// Wall time of each phase (s): reading and parsing both files, association, metrics.
+    pub timing_s: Timing,
+}
+
+/// Wall time per phase (not part of the result; varies run to run).
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    /// Reading and parsing both files.
+    pub read: f64,
+    /// Association by time.
+    pub associate: f64,
+    /// RPE, alignment, APE, statistics (and KITTI drift).
+    pub metrics: f64,
 }
 
 /// How RPE pairs were chosen.
@@ -157,12 +170,14 @@ pub fn metrics(
 
 /// Runs the standalone comparison.
 pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
+    let t0 = std::time::Instant::now();
     let est_full = read_file(&req.est, req.format, req.allow_duplicates)?;
     let ref_full = read_file(&req.reference, req.format, req.allow_duplicates)?;
     let ctx = |e: TrajError| OdometryError::Metric {
         what: format!("{} against {}", req.est.display(), req.reference.display()),
         source: e,
     };
+    let t1 = std::time::Instant::now();
     let (reference, est, unmatched) = if est_full.is_timed() && ref_full.is_timed() {
         let a = associate(
             &ref_full,
@@ -183,6 +198,7 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
         }
         (ref_full.clone(), est_full.clone(), 0)
     };
+    let t2 = std::time::Instant::now();
     let (rpe, ape, n_pairs, scale) = metrics(
         &reference,
         &est,
@@ -220,6 +236,11 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
         rpe,
         ape,
         kitti,
+        timing_s: Timing {
+            read: (t1 - t0).as_secs_f64(),
+            associate: (t2 - t1).as_secs_f64(),
+            metrics: t2.elapsed().as_secs_f64(),
+        },
     })
 }
 

@@ -3,9 +3,10 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
 use ugv_algo::odometry::fusion::OdomSample;
 use ugv_algo::traj::{Pose, Trajectory};
-use ugv_formats::trajfile::{parse_kitti, parse_tum, write_tum, TumRow};
+use ugv_formats::trajfile::{parse_kitti_part, parse_tum_part, write_tum, TrajFileError, TumRow};
 
 use super::OdometryError;
 use crate::store::manifest::Stream;
@@ -34,7 +35,7 @@ pub fn read_file(
     };
     let traj = match format {
         TrajFormat::Tum => {
-            let rows = parse_tum(&bytes).map_err(bad)?;
+            let rows = in_parallel(&bytes, parse_tum_part).map_err(bad)?;
             let quats: Vec<[f64; 4]> = rows
                 .iter()
                 .map(|r| [r.q_xyzw[3], r.q_xyzw[0], r.q_xyzw[1], r.q_xyzw[2]])
@@ -50,7 +51,7 @@ pub fn read_file(
             }
         }
         TrajFormat::Kitti => {
-            let rows = parse_kitti(&bytes).map_err(bad)?;
+            let rows = in_parallel(&bytes, parse_kitti_part).map_err(bad)?;
             Trajectory {
                 stamps: Vec::new(),
                 poses: rows
@@ -80,6 +81,45 @@ fn e_index(e: &ugv_algo::traj::TrajError) -> usize {
         | ugv_algo::traj::TrajError::BadStamp { index, .. } => *index,
         _ => 0,
     }
+}
+
+/// Parses a text file in pieces split at newlines, on all cores; the rows (and the first
+/// error, by line) are those of a sequential parse.
+fn in_parallel<T: Send>(
+    bytes: &[u8],
+    part: fn(&[u8], usize) -> Result<Vec<T>, TrajFileError>,
+) -> Result<Vec<T>, TrajFileError> {
+    const PIECE: usize = 4 << 20;
+    let mut cuts = vec![0usize];
+    while *cuts.last().unwrap() < bytes.len() {
+        let from = (cuts.last().unwrap() + PIECE).min(bytes.len());
+        let end = bytes[from..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |k| from + k + 1);
+        cuts.push(end);
+    }
+    let pieces: Vec<(&[u8], usize)> = {
+        let mut line = 1;
+        cuts.windows(2)
+            .map(|w| {
+                let p = &bytes[w[0]..w[1]];
+                let first = line;
+                line += p.iter().filter(|&&b| b == b'\n').count();
+                (p, first)
+            })
+            .collect()
+    };
+    let parsed: Vec<Result<Vec<T>, TrajFileError>> =
+        pieces.par_iter().map(|(p, l)| part(p, *l)).collect();
+    let mut out = Vec::new();
+    for r in parsed {
+        out.extend(r?);
+    }
+    if out.is_empty() {
+        return Err(TrajFileError::Empty);
+    }
+    Ok(out)
 }
 
 /// TUM text of `stamps` and planar poses `[x, y, yaw]`.
