@@ -496,10 +496,8 @@ mod tests {
     #[test]
     fn ticks_are_round_and_cover_the_range() {
         assert_eq!(ticks(0.0, 10.0), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
-        assert_eq!(
-            ticks(-0.3, 0.3),
-            vec![-0.2, -0.1, 0.0, 0.1, 0.2, 0.30000000000000004]
-        );
+        assert_eq!(ticks(-0.3, 0.3), vec![-0.2, 0.0, 0.2]);
+        assert_eq!(ticks(0.0, 0.3), vec![0.0, 0.1, 0.2, 0.30000000000000004]);
         assert_eq!(label(0.30000000000000004), "0.3");
     }
 
