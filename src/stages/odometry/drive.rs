@@ -10,7 +10,7 @@ use serde_json::{json, Value};
 use ugv_algo::odometry::fusion::{replay, Fused, OdomSample, SensorCounts};
 use ugv_algo::traj::align::Alignment;
 use ugv_algo::traj::associate::{associate, SyncMethod};
-use ugv_algo::traj::metrics::{pair_ids, rpe, PairRule, Stats};
+use ugv_algo::traj::metrics::{PairRule, Stats};
 use ugv_algo::traj::{Pose, Trajectory};
 
 use super::config::OdometryConfig;
@@ -481,10 +481,10 @@ fn evaluate_drive(
     let mut methods = Vec::new();
     for (mname, traj, sensors) in trajs {
         let a = associate(&gt, &traj, t_max_diff, 0.0, sync, false).map_err(|e| ctx(&mname, e))?;
-        let (rpe_s, ape_s, _, _) = metrics(&a.reference, &a.estimate, rule, false, Alignment::Se3)
-            .map_err(|e| ctx(&mname, e))?;
-        let ids = pair_ids(&a.estimate, rule).map_err(|e| ctx(&mname, e))?;
-        let errs = rpe(&a.reference, &a.estimate, &ids).map_err(|e| ctx(&mname, e))?;
+        let (rpe_s, ape_s, errs, _) =
+            metrics(&a.reference, &a.estimate, rule, false, Alignment::Se3)
+                .map_err(|e| ctx(&mname, e))?;
+        let ids = &errs.pairs;
         let mut series = Vec::with_capacity(ids.len());
         let mut by_class: BTreeMap<String, Vec<f64>> = BTreeMap::new();
         for (k, &(i, j)) in ids.iter().enumerate() {

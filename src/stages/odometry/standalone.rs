@@ -7,7 +7,9 @@ use serde::Serialize;
 use ugv_algo::traj::align::{align, Alignment};
 use ugv_algo::traj::associate::{associate, SyncMethod};
 use ugv_algo::traj::kitti::{segment_drift, Drift};
-use ugv_algo::traj::metrics::{ape_translation, pair_ids, rpe, DeltaUnit, PairRule, Stats};
+use ugv_algo::traj::metrics::{
+    ape_translation, pair_ids, rpe, DeltaUnit, PairRule, RelativeErrors, Stats,
+};
 use ugv_algo::traj::{TrajError, Trajectory};
 
 use super::trajio::{read_file, TrajFormat};
@@ -137,13 +139,14 @@ pub fn align_name(a: Alignment) -> &'static str {
 }
 
 /// Metrics of `est` against `reference` once associated: the shared core of both forms.
+/// Returns the statistics, the per-pair errors and the alignment scale.
 pub fn metrics(
     reference: &Trajectory,
     est: &Trajectory,
     pairs: &PairRule,
     pairs_from_reference: bool,
     how: Alignment,
-) -> Result<(RpeStats, ApeStats, usize, f64), TrajError> {
+) -> Result<(RpeStats, ApeStats, RelativeErrors, f64), TrajError> {
     if est.len() < 2 {
         return Err(TrajError::TooFew {
             what: "evaluation",
@@ -163,7 +166,7 @@ pub fn metrics(
         ApeStats {
             trans_m: Stats::of(&ape),
         },
-        ids.len(),
+        r,
         u.s,
     ))
 }
@@ -199,7 +202,7 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
         (ref_full.clone(), est_full.clone(), 0)
     };
     let t2 = std::time::Instant::now();
-    let (rpe, ape, n_pairs, scale) = metrics(
+    let (rpe, ape, errs, scale) = metrics(
         &reference,
         &est,
         &req.pairs,
@@ -229,7 +232,7 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
             value: req.pairs.delta,
             unit: req.pairs.unit.name(),
             all_pairs: req.pairs.all_pairs,
-            pairs: n_pairs,
+            pairs: errs.pairs.len(),
         },
         align: align_name(req.align),
         align_scale: scale,
