@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
-use crate::util::{run_json, run_text, shared, tempdir, tree};
+use crate::util::{corridor_recipe, corridor_store, run_json, run_text, shared, tempdir, tree};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -696,32 +696,8 @@ fn the_ekf_agrees_with_filterpy() {
 #[test]
 fn driving_quality_measures_the_corridor_walls_per_direction() {
     let d = tempdir();
-    let sim = d.path().join("sim");
-    let (code, _, err) = run_text(&[
-        "simulate",
-        "--world",
-        "corridor",
-        "--seconds",
-        "30",
-        "--seed",
-        "2",
-        "--camera-subsample",
-        "4",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml");
-    let store = d.path().join("drive");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        s(&sim.join("drive.bag")),
-        "--pipeline",
-        s(&recipe),
-        "--out",
-        s(&store),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    let store = corridor_store(d.path(), "drive", "30", "2");
+    let recipe = corridor_recipe();
     let rep = d.path().join("rep");
     let (code, out) = run_json(&[
         "evaluate-odometry",

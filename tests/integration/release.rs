@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
-use crate::util::{run_json, run_text, tempdir};
+use crate::util::{corridor_recipe, corridor_store, run_json, run_text, tempdir};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -14,32 +14,8 @@ fn s(p: &Path) -> &str {
 
 /// A small corridor dataset (simulated, ingested, built).
 fn dataset(root: &Path, seconds: &str) -> PathBuf {
-    let sim = root.join(format!("sim{seconds}"));
-    let (code, _, err) = run_text(&[
-        "simulate",
-        "--world",
-        "corridor",
-        "--seconds",
-        seconds,
-        "--seed",
-        "4",
-        "--camera-subsample",
-        "4",
-        "--out",
-        s(&sim),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml");
-    let drive = root.join(format!("drive{seconds}"));
-    let (code, _, err) = run_text(&[
-        "ingest",
-        s(&sim.join("drive.bag")),
-        "--pipeline",
-        s(&recipe),
-        "--out",
-        s(&drive),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    let drive = corridor_store(root, &format!("drive{seconds}"), seconds, "4");
+    let recipe = corridor_recipe();
     let ds = root.join(format!("ds{seconds}"));
     let (code, _, err) = run_text(&[
         "build-dataset",

@@ -76,3 +76,39 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out.sort();
     out
 }
+
+/// The shipped corridor recipe.
+pub fn corridor_recipe() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml")
+}
+
+/// A simulated corridor drive (camera at 1/4 resolution) ingested with the corridor recipe
+/// into `root/<tag>`; returns the drive store.
+pub fn corridor_store(root: &Path, tag: &str, seconds: &str, seed: &str) -> PathBuf {
+    let sim = root.join(format!("sim-{tag}"));
+    let (code, _, err) = run_text(&[
+        "simulate",
+        "--world",
+        "corridor",
+        "--seconds",
+        seconds,
+        "--seed",
+        seed,
+        "--camera-subsample",
+        "4",
+        "--out",
+        sim.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let store = root.join(tag);
+    let (code, _, err) = run_text(&[
+        "ingest",
+        sim.join("drive.bag").to_str().unwrap(),
+        "--pipeline",
+        corridor_recipe().to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    store
+}

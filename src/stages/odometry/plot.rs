@@ -223,17 +223,20 @@ impl Plot {
     /// PNG bytes of the same figure.
     pub fn png(&self) -> Vec<u8> {
         let mut img = image::RgbImage::from_pixel(self.w, self.h, image::Rgb([255, 255, 255]));
+        // Pixels outside the image are dropped (lines and text may run past the frame).
+        let put = |img: &mut image::RgbImage, px: i64, py: i64, c: [u8; 3]| {
+            if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height() {
+                img.put_pixel(px as u32, py as u32, image::Rgb(c));
+            }
+        };
         let dot = |img: &mut image::RgbImage, x: f64, y: f64, r: f64, c: [u8; 3]| {
             let (x0, x1) = ((x - r).floor() as i64, (x + r).ceil() as i64);
             let (y0, y1) = ((y - r).floor() as i64, (y + r).ceil() as i64);
             for py in y0..=y1 {
                 for px in x0..=x1 {
-                    if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height()
-                    {
-                        let (dx, dy) = (px as f64 - x, py as f64 - y);
-                        if dx * dx + dy * dy <= r * r + 0.25 {
-                            img.put_pixel(px as u32, py as u32, image::Rgb(c));
-                        }
+                    let (dx, dy) = (px as f64 - x, py as f64 - y);
+                    if dx * dx + dy * dy <= r * r + 0.25 {
+                        put(img, px, py, c);
                     }
                 }
             }
@@ -259,13 +262,7 @@ impl Plot {
                 Item::Rect { x, y, w, h, color } => {
                     for py in (*y as i64)..((y + h) as i64) {
                         for px in (*x as i64)..((x + w) as i64) {
-                            if px >= 0
-                                && py >= 0
-                                && (px as u32) < img.width()
-                                && (py as u32) < img.height()
-                            {
-                                img.put_pixel(px as u32, py as u32, image::Rgb(*color));
-                            }
+                            put(&mut img, px, py, *color);
                         }
                     }
                 }
@@ -283,17 +280,7 @@ impl Plot {
                                         for sx in 0..scale {
                                             let px = left + (k as i64 * 4 + col) * scale + sx;
                                             let py = top + row as i64 * scale + sy;
-                                            if px >= 0
-                                                && py >= 0
-                                                && (px as u32) < img.width()
-                                                && (py as u32) < img.height()
-                                            {
-                                                img.put_pixel(
-                                                    px as u32,
-                                                    py as u32,
-                                                    image::Rgb(BLACK),
-                                                );
-                                            }
+                                            put(&mut img, px, py, BLACK);
                                         }
                                     }
                                 }
