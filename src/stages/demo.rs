@@ -80,9 +80,13 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
     // The built-in recipes, written out so the user sees (and can edit) what ran.
     let recipes = out.join("pipelines");
     std::fs::create_dir_all(&recipes).with_context(|| format!("creating {}", recipes.display()))?;
+    let (corridor, campus) = (
+        for_this_build(CORRIDOR_PIPELINE),
+        for_this_build(CAMPUS_PIPELINE),
+    );
     for (n, text) in [
-        ("corridor-steering.toml", CORRIDOR_PIPELINE),
-        ("campus-environment.toml", CAMPUS_PIPELINE),
+        ("corridor-steering.toml", corridor.as_str()),
+        ("campus-environment.toml", campus.as_str()),
         ("campus-odometry.toml", ODOMETRY_PIPELINE),
     ] {
         std::fs::write(recipes.join(n), text)
@@ -94,14 +98,14 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             "corridor",
             WorldKind::Corridor,
             "loop",
-            CORRIDOR_PIPELINE,
+            corridor.as_str(),
             "corridor-steering.toml",
         ),
         (
             "campus",
             WorldKind::Campus,
             "training",
-            CAMPUS_PIPELINE,
+            campus.as_str(),
             "campus-environment.toml",
         ),
     ];
@@ -360,4 +364,17 @@ pub fn render(r: &DemoReport) -> String {
         Path::new(&r.out).join("demo.json").display()
     );
     s
+}
+
+/// A shipped recipe as this build can run it: without libjpeg-turbo, DCT-scaled JPEG
+/// decoding falls back to full-size decoding (the written recipe says so), so the demo
+/// runs on a fresh machine.
+fn for_this_build(recipe: &str) -> String {
+    if ugv_jpeg::turbojpeg().is_some() {
+        return recipe.to_string();
+    }
+    recipe.replace(
+        "jpeg_scaling = \"dct\"",
+        "jpeg_scaling = \"none\" # this build of ugvdata has no libjpeg-turbo",
+    )
 }

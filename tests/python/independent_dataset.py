@@ -82,6 +82,7 @@ def main():
     by_stamp = {s[0]: s for s in scans}
 
     m = json.loads((a.dataset / "manifest.json").read_text())
+    scaling = m["pipeline"]["config"]["camera"]["jpeg_scaling"]
     rows = []
     for s in m["shards"]:
         if s["format"] == "parquet":
@@ -119,9 +120,17 @@ def main():
         want_steer = max(-100.0, min(100.0, cmds[ki][1] * 100.0))
         if r["steering"] != want_steer:
             fail(f"{r['key']}: steering {r['steering']} vs {want_steer}")
-        # camera: Pillow decode + BILINEAR resize vs ugvdata (zune-jpeg + Pillow-exact resize)
+        # camera: Pillow vs ugvdata. jpeg_scaling "none": full decode + BILINEAR resize (ours:
+        # zune-jpeg + Pillow-exact resize); "dct": Pillow's draft() (libjpeg-turbo's reduced
+        # IDCT, as ours) and the same resize if the size still differs.
         h, w, _ = m["sample_format"]["rgb_shape_hwc"]
-        ref = np.asarray(Image.open(io.BytesIO(cams[ci][1])).convert("RGB").resize((w, h), Image.Resampling.BILINEAR)).astype(np.int16)
+        im = Image.open(io.BytesIO(cams[ci][1]))
+        if scaling == "dct":
+            im.draft("RGB", (w, h))
+        im = im.convert("RGB")
+        if im.size != (w, h):
+            im = im.resize((w, h), Image.Resampling.BILINEAR)
+        ref = np.asarray(im).astype(np.int16)
         got = np.frombuffer(r["rgb"], np.uint8).reshape(h, w, 3).astype(np.int16)
         d = np.abs(ref - got)
         worst_rgb_mean = max(worst_rgb_mean, float(d.mean()))
@@ -151,13 +160,15 @@ def main():
         range_err = max(range_err, float(np.percentile(best[np.isfinite(best)], 99)) if np.isfinite(best).any() else 0.0)
     rep = {
         "samples": len(rows), "scans": len(scans), "eligible": len(eligible), "missing_partial": len(missing),
-        "rgb_mean_abs_diff_worst": worst_rgb_mean, "rgb_max_abs_diff": worst_rgb_max,
+        "jpeg_scaling": scaling, "rgb_mean_abs_diff_worst": worst_rgb_mean, "rgb_max_abs_diff": worst_rgb_max,
         "range_cells_both": cells_agree / max(cells_total, 1),
         "range_same_cell_within_5mm": same_cell_close / max(cells_agree, 1),
         "range_cells_matched_within_one_column": ours_matched / max(ours_cells, 1),
         "range_p99_err_m": range_err,
     }
     print(json.dumps(rep))
+    if scaling == "dct" and worst_rgb_max != 0:
+        fail(f"DCT-scaled frames differ from Pillow's draft() (both libjpeg-turbo's reduced IDCT): {rep}")
     if worst_rgb_mean > 1.0 or worst_rgb_max > 24:
         fail(f"camera pixels differ from Pillow more than JPEG decoders do: {rep}")
     # Measured: 98.4 % of cells occupied in both, 99.5 % of ugvdata cells matched within one

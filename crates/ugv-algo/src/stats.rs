@@ -59,6 +59,43 @@ impl Moments {
         }
     }
 
+    /// Moments of each channel of interleaved 8-bit pixels (`channels` values per pixel),
+    /// from a 256-bin histogram per channel: one pass, exact sums, and the squared
+    /// deviations summed over at most 256 bins instead of every pixel.
+    pub fn of_u8_channels(px: &[u8], channels: usize) -> Vec<Moments> {
+        let mut hist = vec![[0u64; 256]; channels];
+        for p in px.chunks_exact(channels) {
+            for (h, &v) in hist.iter_mut().zip(p) {
+                h[v as usize] += 1;
+            }
+        }
+        hist.iter()
+            .map(|h| {
+                let n: u64 = h.iter().sum();
+                if n == 0 {
+                    return Moments::default();
+                }
+                let sum: u64 = h.iter().enumerate().map(|(v, &c)| v as u64 * c).sum();
+                let mean = sum as f64 / n as f64;
+                let m2 = h
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &c)| c > 0)
+                    .map(|(v, &c)| c as f64 * (v as f64 - mean) * (v as f64 - mean))
+                    .sum();
+                let min = h.iter().position(|&c| c > 0).expect("n > 0") as f64;
+                let max = 255 - h.iter().rev().position(|&c| c > 0).expect("n > 0");
+                Moments {
+                    count: n,
+                    mean,
+                    m2,
+                    min,
+                    max: max as f64,
+                }
+            })
+            .collect()
+    }
+
     /// Folds `other` in (Chan, Golub & LeVeque 1979).
     pub fn merge(&mut self, other: &Moments) {
         if other.count == 0 {
@@ -127,5 +164,28 @@ mod tests {
             prop_assert_eq!(merged.min, whole.min);
             prop_assert_eq!(merged.max, whole.max);
         }
+    }
+
+    #[test]
+    fn u8_channels_match_the_two_pass_moments() {
+        let px: Vec<u8> = (0..3000u32).map(|i| ((i * 7919) % 251) as u8).collect();
+        let got = Moments::of_u8_channels(&px, 3);
+        for (c, m) in got.iter().enumerate() {
+            let want = Moments::of(px.iter().skip(c).step_by(3).map(|&v| v as f64));
+            assert_eq!((m.count, m.min, m.max), (want.count, want.min, want.max));
+            assert!(
+                (m.mean - want.mean).abs() < 1e-12,
+                "{} {}",
+                m.mean,
+                want.mean
+            );
+            assert!(
+                (m.m2 - want.m2).abs() < 1e-9 * want.m2,
+                "{} {}",
+                m.m2,
+                want.m2
+            );
+        }
+        assert_eq!(Moments::of_u8_channels(&[], 3), vec![Moments::default(); 3]);
     }
 }

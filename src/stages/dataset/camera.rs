@@ -3,7 +3,7 @@
 
 use ugv_algo::resize::resize_bilinear;
 
-use super::config::StreamClock;
+use super::config::{JpegScaling, StreamClock};
 use super::BuildError;
 use crate::store::blob::BlobRef;
 use crate::store::manifest::Stream;
@@ -211,8 +211,23 @@ fn debayer(
 }
 
 /// A decoded, resized frame: `height × width × 3` RGB8.
-pub fn prepare(bytes: &[u8], kind: &FrameKind, width: u32, height: u32) -> Result<Vec<u8>, String> {
-    let (w, h, px) = decode_rgb(bytes, kind)?;
+pub fn prepare(
+    bytes: &[u8],
+    kind: &FrameKind,
+    width: u32,
+    height: u32,
+    scaling: JpegScaling,
+) -> Result<Vec<u8>, String> {
+    let is_jpeg = bytes.starts_with(&[0xFF, 0xD8]);
+    let (w, h, px) = if scaling == JpegScaling::Dct && *kind == FrameKind::Compressed && is_jpeg {
+        let d = ugv_jpeg::decode_draft(bytes, width, height)?;
+        (d.width as usize, d.height as usize, d.pixels)
+    } else {
+        decode_rgb(bytes, kind)?
+    };
+    if (w, h) == (width as usize, height as usize) {
+        return Ok(px);
+    }
     Ok(resize_bilinear(
         &px,
         w,

@@ -64,6 +64,20 @@ pub struct CameraConfig {
     pub height: u32,
     /// Camera-triggered samples: at most one frame per this many seconds (0 = every frame).
     pub every_s: f64,
+    /// How JPEG frames are brought down to the output size.
+    pub jpeg_scaling: JpegScaling,
+}
+
+/// How a JPEG frame is decoded before the BILINEAR resize to the output size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JpegScaling {
+    /// Decode at full size (zune-jpeg, pure Rust: the same pixels on every machine), then
+    /// resize: Pillow's `Image.open(f).convert("RGB").resize(size, BILINEAR)` exactly.
+    None,
+    /// Decode at 1/2, 1/4 or 1/8 size in the IDCT (libjpeg-turbo), then resize what is left:
+    /// Pillow's `im.draft("RGB", size)` before the same resize. 4–8× cheaper per frame.
+    Dct,
 }
 
 impl Default for CameraConfig {
@@ -76,6 +90,7 @@ impl Default for CameraConfig {
             width: 160,
             height: 120,
             every_s: 0.0,
+            jpeg_scaling: JpegScaling::None,
         }
     }
 }
@@ -429,6 +444,12 @@ impl DatasetConfig {
         }
         if !(c.every_s >= 0.0 && c.every_s.is_finite()) {
             return bad("camera.every_s", "a number ≥ 0");
+        }
+        if c.jpeg_scaling == JpegScaling::Dct && ugv_jpeg::turbojpeg().is_none() {
+            return bad(
+                "camera.jpeg_scaling",
+                "\"dct\" needs libjpeg-turbo, which this build of ugvdata was built without (install libturbojpeg0-dev and rebuild, or set jpeg_scaling = \"none\")",
+            );
         }
         let l = &self.lidar;
         if !(1..=36000).contains(&l.columns) {

@@ -30,7 +30,8 @@ use crate::fsutil::{publish, temp_sibling};
 use crate::store::reader::{Drive, StoreError};
 use camera::CameraIndex;
 use config::{
-    DatasetConfig, EnvironmentSource, Input, Label, RangeFormat, Rebalance, SplitBy, Trigger,
+    DatasetConfig, EnvironmentSource, Input, JpegScaling, Label, RangeFormat, Rebalance, SplitBy,
+    Trigger,
 };
 use labels::{Intervals, Regions, Steering, Track, STEERING_CLASSES};
 use schedule::Corruption;
@@ -526,8 +527,21 @@ fn inputs_hash(
         "format": format,
         "labels_sha256": labels.sha256(),
         "drives": ctxs.iter().map(|c| json!({"name": c.name, "route": c.route, "drive_json_sha256": c.drive_json_sha256})).collect::<Vec<_>>(),
+        "jpeg_decoder": jpeg_decoder(cfg),
     });
     schedule::rank_hash(&v.to_string())
+}
+
+/// The JPEG decoder whose pixels the dataset holds: part of the inputs hash and the manifest,
+/// since a different libjpeg-turbo could round the reduced IDCT differently.
+fn jpeg_decoder(cfg: &DatasetConfig) -> String {
+    match cfg.camera.jpeg_scaling {
+        JpegScaling::None => "zune-jpeg 0.5 (full size) + Pillow-exact BILINEAR".into(),
+        JpegScaling::Dct => format!(
+            "{} (DCT-scaled, Pillow draft rule) + Pillow-exact BILINEAR",
+            ugv_jpeg::turbojpeg().unwrap_or("no libjpeg-turbo")
+        ),
+    }
 }
 
 fn up_to_date(out: &Path, inputs_hash: &str) -> Option<BuildOutcome> {
@@ -803,7 +817,7 @@ struct Job<'p> {
     jpeg: Option<Vec<u8>>,
     scan: Option<(
         ugv_algo::lidar::Scan,
-        std::sync::Arc<ugv_algo::lidar::RangeImageConfig>,
+        std::sync::Arc<ugv_algo::lidar::RangeImager>,
     )>,
 }
 
@@ -836,7 +850,7 @@ fn produce<'p>(
         )?),
         _ => None,
     };
-    let mut image_cfg: Option<std::sync::Arc<ugv_algo::lidar::RangeImageConfig>> = None;
+    let mut image_cfg: Option<std::sync::Arc<ugv_algo::lidar::RangeImager>> = None;
     for chunk in items.chunks(BATCH) {
         let mut jobs = Vec::with_capacity(chunk.len());
         for p in chunk {
@@ -931,17 +945,16 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
     let mut camera_time = None;
     if let (Some(ci), Some(bytes), Some((_, idx))) = (p.cam, &job.jpeg, &ctx.camera) {
         let (w, h) = (cfg.camera.width, cfg.camera.height);
-        let px =
-            camera::prepare(bytes, idx.kind(ci), w, h).map_err(|detail| BuildError::Frame {
+        let px = camera::prepare(bytes, idx.kind(ci), w, h, cfg.camera.jpeg_scaling).map_err(
+            |detail| BuildError::Frame {
                 path: ctx.drive.dir.clone(),
                 frame: ci,
                 row: idx.rows[ci] as usize,
                 detail,
-            })?;
+            },
+        )?;
         if train {
-            for c in 0..3 {
-                moments.push(Moments::of(px.iter().skip(c).step_by(3).map(|&v| v as f64)));
-            }
+            moments.extend(Moments::of_u8_channels(&px, 3));
         }
         members.push(("rgb.png", camera::png_rgb(&px, w, h)));
         camera_frame = Some(idx.rows[ci] as usize);
@@ -1261,7 +1274,7 @@ fn finish(
     let rgb_shape = [cfg.camera.height, cfg.camera.width, 3];
     let mut members = serde_json::Map::new();
     if cfg.inputs.contains(&Input::Camera) {
-        members.insert("rgb.png".into(), json!(format!("RGB8 PNG, {} wide × {} high, stored height × width × 3 (the network's 3×{}×{} is its transpose); decoded with zune-jpeg, resized with Pillow-exact BILINEAR", cfg.camera.width, cfg.camera.height, cfg.camera.height, cfg.camera.width)));
+        members.insert("rgb.png".into(), json!(format!("RGB8 PNG, {} wide × {} high, stored height × width × 3 (the network's 3×{}×{} is its transpose); decoded with {}", cfg.camera.width, cfg.camera.height, cfg.camera.height, cfg.camera.width, jpeg_decoder(cfg))));
     }
     if let Some(shape) = w.range_shape {
         match cfg.lidar.range_format {

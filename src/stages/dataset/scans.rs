@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 
 use ugv_algo::lidar::{
     detect_model, Calibration, CutGranularity, DecoderOptions, PacketDecoder, RangeFilter,
-    RangeImage, RangeImageConfig, Scan, ScanAssembler, ScanConfig,
+    RangeImage, RangeImageConfig, RangeImager, Scan, ScanAssembler, ScanConfig,
 };
 
 use super::config::{CutAt, LidarConfig, StreamClock};
@@ -216,23 +216,17 @@ impl<'d> ScanSource<'d> {
     }
 }
 
-/// The range image settings of a scan source.
-pub fn image_config(
-    cfg: &LidarConfig,
-    elevations: Vec<f64>,
-) -> Result<RangeImageConfig, BuildError> {
+/// The range imager (settings + azimuth table) of a scan source.
+pub fn image_config(cfg: &LidarConfig, elevations: Vec<f64>) -> Result<RangeImager, BuildError> {
     let mut c = RangeImageConfig::new(elevations);
     c.columns = cfg.columns;
     c.fov_min_deg = -cfg.half_fov_deg;
     c.fov_max_deg = cfg.half_fov_deg;
     c.mounting_yaw_deg = cfg.mounting_yaw_deg;
-    c.validate()
-        .map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))?;
-    Ok(c)
+    RangeImager::new(c).map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))
 }
 
 /// The range image of a scan.
-pub fn range_image(scan: &Scan, cfg: &RangeImageConfig) -> Result<RangeImage, BuildError> {
-    RangeImage::from_points(&scan.points, cfg)
-        .map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))
+pub fn range_image(scan: &Scan, imager: &RangeImager) -> Result<RangeImage, BuildError> {
+    Ok(imager.image(&scan.points))
 }

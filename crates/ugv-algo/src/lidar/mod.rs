@@ -24,7 +24,7 @@ pub use packet::{
     detect_model, packets_from_raw_payloads, AzimuthInterpolation, DecoderOptions, Detection,
     Model, PacketDecoder, PacketHeader, PacketInfo, ReturnMode, ReturnType,
 };
-pub use range_image::{CellRule, RangeImage, RangeImageConfig};
+pub use range_image::{CellRule, RangeImage, RangeImageConfig, RangeImager};
 pub use scan::{
     AssemblerStats, CutGranularity, Scan, ScanAssembler, ScanConfig, ScanMeta, StampAt, TimeBase,
 };

@@ -135,10 +135,15 @@ impl RangeImageConfig {
 
     /// Cell of a sensor-frame point of `ring`: (row, column), None outside the image.
     pub fn project(&self, x: f32, y: f32, ring: u16) -> Option<(usize, usize)> {
-        Some((
-            self.row(ring)?,
-            self.column(self.vehicle_azimuth_deg(x, y))?,
-        ))
+        Some((self.row(ring)?, self.point_column(x, y)?))
+    }
+
+    /// `column(vehicle_azimuth_deg(x, y))`, always the same answer, at a fraction of the cost:
+    /// libm's correctly rounded `atan2` was the largest single cost of building range images.
+    /// A polynomial within 2e-8 rad gives the column unless the azimuth lies within
+    /// [`EXACT_MARGIN_DEG`] of a column edge or the wrap, where the exact path decides.
+    pub fn point_column(&self, x: f32, y: f32) -> Option<usize> {
+        Columns::new(self).of(self, x, y)
     }
 
     /// Sensor-frame point at the centre of cell (row, col) at `range_m` (beam offsets ignored).
@@ -154,6 +159,206 @@ impl RangeImageConfig {
             (r * el.cos() * th.sin()) as f32,
             (r * el.sin()) as f32,
         ))
+    }
+}
+
+/// Azimuths closer than this to a column edge take the exact `atan2` (40× the polynomial's
+/// error bound of 2e-8 rad = 1.15e-6°).
+pub const EXACT_MARGIN_DEG: f64 = 5e-5;
+
+/// atan(a) for a ∈ [0, 1]: Abramowitz & Stegun 4.4.49, |error| ≤ 2e-8. Evaluated in
+/// Estrin's scheme: a Horner chain of 16 dependent multiply-adds was the cost of the call.
+#[inline(always)]
+fn atan_unit(a: f64) -> f64 {
+    const C: [f64; 8] = [
+        -0.333_331_452_8,
+        0.199_935_508_5,
+        -0.142_088_994_4,
+        0.106_562_639_3,
+        -0.075_289_640_0,
+        0.042_909_613_8,
+        -0.016_165_736_7,
+        0.002_866_225_7,
+    ];
+    let s = a * a;
+    let s2 = s * s;
+    let s4 = s2 * s2;
+    let p01 = C[0] + C[1] * s;
+    let p23 = C[2] + C[3] * s;
+    let p45 = C[4] + C[5] * s;
+    let p67 = C[6] + C[7] * s;
+    let p = (p01 + p23 * s2) + (p45 + p67 * s2) * s4;
+    a + a * s * p
+}
+
+/// atan2(y, x) within 2e-8 rad; None on an axis (zeros, signed zeros), left to libm.
+#[inline(always)]
+fn fast_atan2(y: f64, x: f64) -> Option<f64> {
+    if y == 0.0 || x == 0.0 || !x.is_finite() || !y.is_finite() {
+        return None;
+    }
+    let (ax, ay) = (x.abs(), y.abs());
+    let mut r = if ay > ax {
+        std::f64::consts::FRAC_PI_2 - atan_unit(ax / ay)
+    } else {
+        atan_unit(ay / ax)
+    };
+    if x < 0.0 {
+        r = std::f64::consts::PI - r;
+    }
+    Some(if y < 0.0 { -r } else { r })
+}
+
+/// The per-image constants of [`RangeImageConfig::point_column`], computed once per scan.
+#[derive(Debug, Clone, Copy)]
+struct Columns {
+    lo: f64,
+    hi: f64,
+    width: f64,
+    inv_width: f64,
+    yaw: f64,
+    columns: usize,
+}
+
+impl Columns {
+    fn new(cfg: &RangeImageConfig) -> Self {
+        let width = cfg.column_width_deg();
+        Columns {
+            lo: cfg.fov_min_deg,
+            hi: cfg.fov_max_deg,
+            width,
+            inv_width: 1.0 / width,
+            yaw: cfg.mounting_yaw_deg,
+            columns: cfg.columns,
+        }
+    }
+
+    #[inline(always)]
+    fn of(&self, cfg: &RangeImageConfig, x: f32, y: f32) -> Option<usize> {
+        let exact = || cfg.column(cfg.vehicle_azimuth_deg(x, y));
+        let Some(a) = fast_atan2(y as f64, x as f64) else {
+            return exact();
+        };
+        let mut t = a.to_degrees() + self.yaw;
+        if t < self.lo {
+            t += 360.0;
+        } else if t >= self.lo + 360.0 {
+            t -= 360.0;
+        }
+        if !(t >= self.lo && t < self.lo + 360.0) {
+            return exact();
+        }
+        // Degrees left of the left edge; column c covers d ∈ [c·w, (c+1)·w).
+        let d = self.hi - t;
+        if d < 0.0 {
+            // Right of the field of view, unless the azimuth is close to the left edge or
+            // to the wrap back to the right edge.
+            if d > -EXACT_MARGIN_DEG || self.lo + 360.0 - t < EXACT_MARGIN_DEG {
+                return exact();
+            }
+            return None;
+        }
+        let u = d * self.inv_width;
+        // Truncation is floor here (u ≥ 0), without the libm call `floor` is on baseline x86-64.
+        let c = u as usize;
+        let frac = u - c as f64;
+        if frac * self.width < EXACT_MARGIN_DEG
+            || (1.0 - frac) * self.width < EXACT_MARGIN_DEG
+            || c >= self.columns
+        {
+            return exact();
+        }
+        Some(c)
+    }
+}
+
+/// Half-width of the cone about a point's firing azimuth inside which its column is read
+/// from [`RangeImager`]'s table, degrees (the firing azimuths are 0.01° apart).
+const AZIMUTH_CONE_DEG: f64 = 0.005;
+
+/// Range images of many scans with one configuration: [`RangeImage::add_points`]'s answer
+/// cell for cell, faster. Each firing azimuth (0.01° steps) has its column precomputed; a
+/// point takes it when its direction lies within 0.005° of that azimuth (checked with a
+/// cross product: true whenever the laser has no horizontal offset or rotation correction,
+/// as on the VLP-16) and the azimuth is at least 0.006° from every column edge. Every
+/// other point (about 1 in 20 on a VLP-16 at 0.2° columns: azimuths on an edge) goes the
+/// exact way.
+#[derive(Debug, Clone)]
+pub struct RangeImager {
+    cfg: RangeImageConfig,
+    columns: Columns,
+    /// Per firing azimuth: sensor-frame direction (cos, sin) and column code
+    /// (`>= 0` column, [`OUTSIDE`] out of view, [`ON_EDGE`] decide exactly).
+    table: Vec<(f32, f32, i32)>,
+}
+
+const OUTSIDE: i32 = -1;
+const ON_EDGE: i32 = -2;
+
+impl RangeImager {
+    /// Precomputes the azimuth table of `cfg` (36,000 entries, ~0.4 MB).
+    pub fn new(cfg: RangeImageConfig) -> Result<Self> {
+        cfg.validate()?;
+        let columns = Columns::new(&cfg);
+        let table = (0..36_000u32)
+            .map(|a| {
+                // Firing azimuths are clockwise; the image's θ is counter-clockwise.
+                let th = -(a as f64) / 100.0;
+                let (s, c) = th.to_radians().sin_cos();
+                let v = th + cfg.mounting_yaw_deg;
+                let t = cfg.fov_min_deg + (v - cfg.fov_min_deg).rem_euclid(360.0);
+                let edge_dist = if t <= cfg.fov_max_deg {
+                    let u = (cfg.fov_max_deg - t) / columns.width;
+                    let f = u - u.floor();
+                    f.min(1.0 - f) * columns.width
+                } else {
+                    (t - cfg.fov_max_deg).min(cfg.fov_min_deg + 360.0 - t)
+                };
+                let code = if edge_dist < AZIMUTH_CONE_DEG + 0.001 {
+                    ON_EDGE
+                } else {
+                    cfg.column(v).map_or(OUTSIDE, |c| c as i32)
+                };
+                (c as f32, s as f32, code)
+            })
+            .collect();
+        Ok(RangeImager {
+            cfg,
+            columns,
+            table,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RangeImageConfig {
+        &self.cfg
+    }
+
+    /// The image of `points` (a scan).
+    pub fn image(&self, points: &PointBuffer) -> RangeImage {
+        let mut img = RangeImage::new(&self.cfg).expect("validated in new()");
+        self.add_points(&mut img, points);
+        img
+    }
+
+    /// Adds points to `img` (of this configuration); returns how many landed in it.
+    pub fn add_points(&self, img: &mut RangeImage, p: &PointBuffer) -> usize {
+        let cfg = &self.cfg;
+        if p.azimuth.len() != p.len() {
+            return img.add_points(p, cfg);
+        }
+        let k = AZIMUTH_CONE_DEG.to_radians().sin().powi(2);
+        img.add_with(p, cfg, |i| {
+            let (x, y) = (p.x[i] as f64, p.y[i] as f64);
+            if let Some(&(c, s, code)) = self.table.get(p.azimuth[i] as usize) {
+                let (c, s) = (c as f64, s as f64);
+                let cross = c * y - s * x;
+                if code != ON_EDGE && x * c + y * s > 0.0 && cross * cross <= k * (x * x + y * y) {
+                    return (code >= 0).then_some(code as usize);
+                }
+            }
+            self.columns.of(cfg, p.x[i], p.y[i])
+        })
     }
 }
 
@@ -198,13 +403,26 @@ impl RangeImage {
 
     /// Adds points with the configured cell rule; returns how many landed in the image.
     pub fn add_points(&mut self, p: &PointBuffer, cfg: &RangeImageConfig) -> usize {
+        let columns = Columns::new(cfg);
+        self.add_with(p, cfg, |i| columns.of(cfg, p.x[i], p.y[i]))
+    }
+
+    fn add_with(
+        &mut self,
+        p: &PointBuffer,
+        cfg: &RangeImageConfig,
+        column: impl Fn(usize) -> Option<usize>,
+    ) -> usize {
         let mut n = 0;
         for i in 0..p.len() {
             let r = p.range_m[i];
             if r.is_nan() || r <= 0.0 {
                 continue;
             }
-            let Some((row, col)) = cfg.project(p.x[i], p.y[i], p.ring[i]) else {
+            let Some(row) = cfg.row(p.ring[i]) else {
+                continue;
+            };
+            let Some(col) = column(i) else {
                 continue;
             };
             n += 1;
@@ -272,6 +490,130 @@ mod tests {
         assert_eq!(c.row(15), Some(0));
         assert_eq!(c.row(0), Some(15));
         assert_eq!(c.row(16), None);
+    }
+
+    #[test]
+    fn fast_atan2_is_within_its_bound() {
+        let mut worst = 0f64;
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..2_000_000 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let x = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 200.0;
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let y = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 200.0;
+            if let Some(a) = fast_atan2(y, x) {
+                worst = worst.max((a - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 2.5e-8, "worst error {worst:e} rad");
+        assert_eq!(fast_atan2(0.0, -1.0), None);
+        assert_eq!(fast_atan2(1.0, 0.0), None);
+    }
+
+    #[test]
+    fn point_column_equals_the_exact_column() {
+        // Random points, points on every column edge (and one ulp either side), and the
+        // axes, for several fields of view and mounting yaws.
+        let configs = [
+            (900usize, -90.0, 90.0, 0.0),
+            (1800, -180.0, 180.0, 0.0),
+            (512, -45.0, 45.0, 10.0),
+            (900, -90.0, 90.0, -135.0),
+            (7, -10.0, 100.0, 3.3),
+        ];
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (columns, lo, hi, yaw) in configs {
+            let mut c = cfg();
+            (c.columns, c.fov_min_deg, c.fov_max_deg, c.mounting_yaw_deg) = (columns, lo, hi, yaw);
+            let exact = |x: f32, y: f32| c.column(c.vehicle_azimuth_deg(x, y));
+            let mut pts: Vec<(f32, f32)> = Vec::new();
+            for _ in 0..200_000 {
+                let r = 0.5 + next() * 100.0;
+                let th = (next() - 0.5) * std::f64::consts::TAU;
+                pts.push(((r * th.cos()) as f32, (r * th.sin()) as f32));
+            }
+            for k in 0..=columns {
+                let th = (hi - k as f64 * c.column_width_deg() - yaw).to_radians();
+                for r in [1.0f64, 7.3, 55.0] {
+                    let (x, y) = ((r * th.cos()) as f32, (r * th.sin()) as f32);
+                    for (dx, dy) in [(0i32, 0i32), (1, 0), (-1, 0), (0, 1), (0, -1)] {
+                        let nx = f32::from_bits((x.to_bits() as i32 + dx) as u32);
+                        let ny = f32::from_bits((y.to_bits() as i32 + dy) as u32);
+                        pts.push((nx, ny));
+                    }
+                }
+            }
+            pts.extend([
+                (1.0, 0.0),
+                (-1.0, 0.0),
+                (0.0, 1.0),
+                (0.0, -1.0),
+                (-1.0, -0.0),
+            ]);
+            for (x, y) in pts {
+                assert_eq!(
+                    c.point_column(x, y),
+                    exact(x, y),
+                    "({x}, {y}) in {columns} cols {lo}..{hi} yaw {yaw}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn imager_equals_add_points() {
+        use crate::lidar::geometry::Geometry;
+        // Points as the decoder makes them (table azimuths, with and without the VLP-16's
+        // offsets), plus points whose azimuth field disagrees with their direction.
+        for calib in [Calibration::vlp16(), Calibration::vlp16_without_offsets()] {
+            let g = Geometry::new(&calib);
+            for (columns, lo, hi, yaw) in [
+                (900usize, -90.0, 90.0, 0.0),
+                (1024, -180.0, 180.0, 0.0),
+                (300, -30.0, 60.0, 7.5),
+            ] {
+                let mut c = RangeImageConfig::new(calib.ring_elevations_deg());
+                (c.columns, c.fov_min_deg, c.fov_max_deg, c.mounting_yaw_deg) =
+                    (columns, lo, hi, yaw);
+                let imager = RangeImager::new(c.clone()).unwrap();
+                let mut p = PointBuffer::default();
+                use crate::lidar::packet::ReturnType::Strongest as S;
+                for az in (0..36_000u16).step_by(1) {
+                    let laser = (az % 16) as usize;
+                    let l = &g.lasers[laser];
+                    let d = 1.0 + (az % 97) as f32 * 0.37;
+                    let (x, y, z) = g.point(l, d, az);
+                    p.push(x, y, z, 7, l.ring, laser as u8, 0, az, d, S);
+                    // A wrong azimuth field must not change the answer.
+                    p.push(
+                        x,
+                        y,
+                        z,
+                        9,
+                        l.ring,
+                        laser as u8,
+                        0,
+                        (az + 1234) % 36_000,
+                        d + 0.01,
+                        S,
+                    );
+                }
+                let want = RangeImage::from_points(&p, &c).unwrap();
+                let got = imager.image(&p);
+                assert_eq!(got, want, "{columns} cols {lo}..{hi} yaw {yaw}");
+                assert!(got.range_m.iter().filter(|&&r| r > 0.0).count() > 1000);
+            }
+        }
     }
 
     #[test]

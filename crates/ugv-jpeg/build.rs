@@ -1,12 +1,14 @@
 //! Links libjpeg-turbo's TurboJPEG API when pkg-config finds it (Debian: libturbojpeg0-dev);
-//! otherwise the camera falls back to the pure-Rust jpeg-encoder, so a fresh machine still
-//! builds. Which encoder was used is recorded in every simulate.json.
+//! otherwise encoding falls back to the pure-Rust jpeg-encoder and DCT-scaled decoding is
+//! unavailable, so a fresh machine still builds. Which library was used is recorded in every
+//! output whose bytes depend on it (simulate.json, a dataset's manifest).
 
 fn main() {
     println!("cargo:rustc-check-cfg=cfg(turbojpeg)");
     println!("cargo:rerun-if-env-changed=UGVDATA_NO_TURBOJPEG");
     if std::env::var_os("UGVDATA_NO_TURBOJPEG").is_some() {
         println!("cargo:rustc-env=UGV_JPEG_ENCODER=jpeg-encoder 0.6 (pure Rust)");
+        println!("cargo:rustc-env=UGV_TURBOJPEG=");
         return;
     }
     match pkg_config::Config::new()
@@ -19,10 +21,15 @@ fn main() {
                 "cargo:rustc-env=UGV_JPEG_ENCODER=libjpeg-turbo {}",
                 lib.version
             );
+            println!(
+                "cargo:rustc-env=UGV_TURBOJPEG=libjpeg-turbo {}",
+                lib.version
+            );
         }
         Err(e) => {
-            println!("cargo:warning=libjpeg-turbo not found ({e}); the simulator's camera uses the slower pure-Rust JPEG encoder. Install libturbojpeg0-dev for 4x faster simulation.");
+            println!("cargo:warning=libjpeg-turbo not found ({e}); the simulator's camera uses the slower pure-Rust JPEG encoder and build-dataset cannot decode JPEGs at reduced scale. Install libturbojpeg0-dev for both.");
             println!("cargo:rustc-env=UGV_JPEG_ENCODER=jpeg-encoder 0.6 (pure Rust)");
+            println!("cargo:rustc-env=UGV_TURBOJPEG=");
         }
     }
 }
