@@ -104,7 +104,7 @@ fn read_hashed(path: &Path) -> Result<(Vec<u8>, String), BuildError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let sha256 = crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(&bytes));
+    let sha256 = crate::hash::sha256_hex(&bytes);
     Ok((bytes, sha256))
 }
 

@@ -7,8 +7,6 @@
 //! `floor(c · camera_share + 0.5)` of those with the camera zeroed, the rest with the LiDAR
 //! zeroed.
 
-use sha2::{Digest, Sha256};
-
 /// What is zeroed in a training sample for one epoch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -34,7 +32,7 @@ impl Corruption {
 
 /// Hex sha256 of `text`.
 pub fn rank_hash(text: &str) -> String {
-    crate::hash::hex(&Sha256::digest(text.as_bytes()))
+    crate::hash::sha256_hex(text.as_bytes())
 }
 
 /// Indices of `keys` ordered by `sha256("{prefix}{key}")`, ties by key.

@@ -296,6 +296,6 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
         files: files.len(),
         bytes,
         samples: manifest["samples"].as_u64().unwrap_or(0),
-        sums_sha256: crate::hash::hex(&<sha2::Sha256 as sha2::Digest>::digest(sums.as_bytes())),
+        sums_sha256: crate::hash::sha256_hex(sums.as_bytes()),
     })
 }

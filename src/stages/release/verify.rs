@@ -3,12 +3,10 @@
 //! sha256, sample count, first and last key), and re-reads every shard to the last sample.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::Read;
 use std::path::Path;
 
 use serde::Serialize;
 use serde_json::Value;
-use sha2::{Digest, Sha256};
 
 /// One thing wrong, with the file (relative) and, for shards, the sample.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -75,19 +73,7 @@ pub fn files_under(dir: &Path) -> std::io::Result<Vec<String>> {
 
 /// sha256 (hex) and size of a file, streamed.
 pub fn sha256_file(p: &Path) -> std::io::Result<(String, u64)> {
-    let mut f = std::fs::File::open(p)?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    let mut n = 0u64;
-    loop {
-        let k = f.read(&mut buf)?;
-        if k == 0 {
-            break;
-        }
-        h.update(&buf[..k]);
-        n += k as u64;
-    }
-    Ok((crate::hash::hex(&h.finalize()), n))
+    crate::hash::sha256_file(p).map(|(n, h)| (h, n))
 }
 
 /// Parses `SHA256SUMS` (`<hex>  <path>` per line, as `sha256sum` writes it).
