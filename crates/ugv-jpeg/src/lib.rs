@@ -125,6 +125,24 @@ mod turbo {
         static DECOMPRESSOR: RefCell<Option<Tj>> = const { RefCell::new(None) };
     }
 
+    /// This thread's handle in `cell`, created by `init` on first use.
+    fn handle(
+        cell: &RefCell<Option<Tj>>,
+        init: unsafe extern "C" fn() -> Handle,
+        name: &str,
+    ) -> Result<Handle, String> {
+        let mut c = cell.borrow_mut();
+        if c.is_none() {
+            // SAFETY: tjInit* have no preconditions; a null handle is checked.
+            let h = unsafe { init() };
+            if h.is_null() {
+                return Err(format!("libjpeg-turbo: {name} failed"));
+            }
+            *c = Some(Tj(h));
+        }
+        Ok(c.as_ref().expect("initialised above").0)
+    }
+
     fn error(h: Handle) -> String {
         // SAFETY: TurboJPEG returns a NUL-terminated static or per-handle string.
         let msg = unsafe { CStr::from_ptr(tjGetErrorStr2(h)) };
@@ -133,16 +151,7 @@ mod turbo {
 
     pub fn decode_draft(jpeg: &[u8], min_w: u32, min_h: u32) -> Result<super::Rgb, String> {
         DECOMPRESSOR.with(|d| {
-            let mut d = d.borrow_mut();
-            if d.is_none() {
-                // SAFETY: no preconditions; a null handle is checked.
-                let h = unsafe { tjInitDecompress() };
-                if h.is_null() {
-                    return Err("libjpeg-turbo: tjInitDecompress failed".to_string());
-                }
-                *d = Some(Tj(h));
-            }
-            let h = d.as_ref().expect("initialised above").0;
+            let h = handle(d, tjInitDecompress, "tjInitDecompress")?;
             let (mut w, mut ht, mut sub, mut cs) = (0, 0, 0, 0);
             // SAFETY: the buffer and its length come from one slice; outputs are locals.
             let rc = unsafe {
@@ -210,16 +219,7 @@ mod turbo {
             ));
         }
         COMPRESSOR.with(|c| {
-            let mut c = c.borrow_mut();
-            if c.is_none() {
-                // SAFETY: no preconditions; a null handle is checked.
-                let h = unsafe { tjInitCompress() };
-                if h.is_null() {
-                    return Err("libjpeg-turbo: tjInitCompress failed".to_string());
-                }
-                *c = Some(Tj(h));
-            }
-            let h = c.as_ref().expect("initialised above").0;
+            let h = handle(c, tjInitCompress, "tjInitCompress")?;
             let mut buf: *mut c_uchar = std::ptr::null_mut();
             let mut size: c_ulong = 0;
             // SAFETY: `rgb` holds width*height*3 bytes (checked above); with a null buffer
