@@ -72,12 +72,11 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .flatten()
         .collect();
-    let (cam_name, cam) = drive
+    let (_, cam) = drive
         .streams_with_role("camera")
         .into_iter()
         .next()
         .ok_or_else(|| anyhow::anyhow!("{}: no camera stream", store.display()))?;
-    let _ = cam_name;
     let cindex = CameraIndex::load(&drive, cam, cfg.camera.clock)?;
     let mut blobs = drive.blobs(cam)?;
     let mut jpegs = Vec::with_capacity(times.len());
