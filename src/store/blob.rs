@@ -230,7 +230,15 @@ pub struct BlobReader {
     path: PathBuf,
     file: std::fs::File,
     index: Vec<(u64, u32, u32, u32)>,
-    cached: Option<(u32, Vec<u8>)>,
+    /// Chunk whose bytes `data` holds.
+    cached: Option<u32>,
+    /// The decompressed chunk; reused, so reading a drive does not allocate (and page-fault)
+    /// a fresh chunk-sized buffer per chunk.
+    data: Vec<u8>,
+    /// The compressed bytes of the chunk being loaded; reused likewise.
+    comp: Vec<u8>,
+    /// One decompression context for the whole file.
+    dctx: Option<zstd::bulk::Decompressor<'static>>,
 }
 
 impl BlobReader {
@@ -291,6 +299,9 @@ impl BlobReader {
             file,
             index,
             cached: None,
+            data: Vec::new(),
+            comp: Vec::new(),
+            dctx: None,
         })
     }
 
@@ -311,35 +322,47 @@ impl BlobReader {
         if r.offset as u64 + r.len as u64 > rsize as u64 {
             return Err(bad());
         }
-        if self.cached.as_ref().is_none_or(|(c, _)| *c != r.chunk) {
+        if self.cached != Some(r.chunk) {
+            self.cached = None;
             let io = |source| BlobError::Io {
                 path: self.path.clone(),
                 source,
             };
-            let mut comp = vec![0u8; csize as usize];
-            self.file.seek(SeekFrom::Start(off)).map_err(io)?;
-            self.file.read_exact(&mut comp).map_err(io)?;
-            let raw = if codec == CODEC_RAW {
-                comp
-            } else {
-                zstd::bulk::decompress(&comp, rsize as usize).map_err(|e| BlobError::Corrupt {
-                    path: self.path.clone(),
-                    what: format!("chunk {} does not decompress: {e}", r.chunk),
-                })?
+            let corrupt = |what: String| BlobError::Corrupt {
+                path: self.path.clone(),
+                what,
             };
-            if raw.len() != rsize as usize {
-                return Err(BlobError::Corrupt {
-                    path: self.path.clone(),
-                    what: format!(
-                        "chunk {} decompressed to {} bytes, index says {rsize}",
-                        r.chunk,
-                        raw.len()
-                    ),
-                });
+            let target = if codec == CODEC_RAW {
+                &mut self.data
+            } else {
+                &mut self.comp
+            };
+            target.resize(csize as usize, 0);
+            self.file.seek(SeekFrom::Start(off)).map_err(io)?;
+            self.file.read_exact(target).map_err(io)?;
+            if codec != CODEC_RAW {
+                let dctx = match &mut self.dctx {
+                    Some(d) => d,
+                    None => self
+                        .dctx
+                        .insert(zstd::bulk::Decompressor::new().map_err(io)?),
+                };
+                self.data.clear();
+                self.data.reserve(rsize as usize);
+                // Writes into the spare capacity: no zeroing, and never past `rsize`.
+                dctx.decompress_to_buffer(&self.comp, &mut self.data)
+                    .map_err(|e| corrupt(format!("chunk {} does not decompress: {e}", r.chunk)))?;
             }
-            self.cached = Some((r.chunk, raw));
+            if self.data.len() != rsize as usize {
+                return Err(corrupt(format!(
+                    "chunk {} decompressed to {} bytes, index says {rsize}",
+                    r.chunk,
+                    self.data.len()
+                )));
+            }
+            self.cached = Some(r.chunk);
         }
-        let (_, data) = self.cached.as_ref().unwrap();
+        let data = &self.data;
         Ok(&data[r.offset as usize..(r.offset + r.len) as usize])
     }
 }
