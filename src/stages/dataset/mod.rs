@@ -842,12 +842,17 @@ fn produce<'p>(
         None => None,
     };
     let mut src = match (&ctx.lidar, cfg.inputs.contains(&Input::Range)) {
-        (Some(n), true) => Some(scans::ScanSource::new(
-            &ctx.drive,
-            &ctx.drive.manifest.streams[n],
-            &cfg.lidar,
-            true,
-        )?),
+        (Some(n), true) => {
+            let mut s = scans::ScanSource::new(
+                &ctx.drive,
+                &ctx.drive.manifest.streams[n],
+                &cfg.lidar,
+                true,
+            )?;
+            // Only range images are made of the points: the rear half need not be decoded.
+            s.restrict_to_image(&cfg.lidar);
+            Some(s)
+        }
         _ => None,
     };
     let mut image_cfg: Option<std::sync::Arc<ugv_algo::lidar::RangeImager>> = None;
@@ -1022,7 +1027,7 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
         time_ns: p.time_ns,
         lidar_time_ns: p.scan.map(|_| p.time_ns),
         lidar_scan: p.scan,
-        lidar_points: job.scan.as_ref().map(|(s, _)| s.points.len()),
+        lidar_points: job.scan.as_ref().map(|(s, _)| s.meta.points),
         camera_time_ns: camera_time,
         camera_frame,
         skew_ms: p.skew_ns.map(|s| s as f64 / 1e6),

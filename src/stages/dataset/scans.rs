@@ -35,11 +35,16 @@ pub struct ScanSource<'d> {
     header_clock: bool,
     rows: usize,
     next_row: usize,
-    pending: VecDeque<(Vec<u8>, i64)>,
+    /// Packets read but not yet assembled: (start in `arena`, length, time).
+    pending: VecDeque<(usize, usize, i64)>,
+    /// The bytes of the pending packets, one slice's worth; reused from slice to slice.
+    arena: Vec<u8>,
     assembler: Option<Box<ScanAssembler>>,
     cfg: ScanConfig,
     range: RangeFilter,
     points: bool,
+    /// Decode only the blocks that can reach this azimuth window (min, max, yaw; degrees).
+    window: Option<(f64, f64, f64)>,
     ready: VecDeque<Scan>,
     finished: bool,
     /// The decided model's name.
@@ -72,6 +77,7 @@ impl<'d> ScanSource<'d> {
             rows: stream.rows as usize,
             next_row: 0,
             pending: VecDeque::new(),
+            arena: Vec::new(),
             assembler: None,
             cfg: ScanConfig {
                 cut_azimuth_deg: cfg.cut_angle_deg,
@@ -87,10 +93,17 @@ impl<'d> ScanSource<'d> {
                 max_m: cfg.max_range_m,
             },
             points,
+            window: None,
             ready: VecDeque::new(),
             finished: false,
             model: None,
         })
+    }
+
+    /// Decodes only the points that can land in the range image's field of view (the rest
+    /// are counted: scan metadata is unchanged). Call before the first scan.
+    pub fn restrict_to_image(&mut self, cfg: &LidarConfig) {
+        self.window = Some((-cfg.half_fov_deg, cfg.half_fov_deg, cfg.mounting_yaw_deg));
     }
 
     /// Reads the next slice of packet rows into `pending`; false at the end of the table.
@@ -119,8 +132,13 @@ impl<'d> ScanSource<'d> {
                 .map(|t| t as i64)
                 .collect()
         };
+        if self.pending.is_empty() {
+            self.arena.clear();
+        }
         for (r, t) in f.blob_refs()?.into_iter().zip(times) {
-            self.pending.push_back((self.blobs.get(r)?.to_vec(), t));
+            let start = self.arena.len();
+            self.arena.extend_from_slice(self.blobs.get(r)?);
+            self.pending.push_back((start, self.arena.len() - start, t));
         }
         self.next_row += len;
         Ok(true)
@@ -131,7 +149,7 @@ impl<'d> ScanSource<'d> {
             self.pending
                 .iter()
                 .take(DETECT_PACKETS)
-                .map(|(p, _)| p.as_slice()),
+                .map(|&(s, n, _)| &self.arena[s..s + n]),
         )
         .map_err(|e| self.lidar_err(e))?;
         let options = DecoderOptions {
@@ -139,8 +157,11 @@ impl<'d> ScanSource<'d> {
             azimuths_only: !self.points,
             ..DecoderOptions::default()
         };
-        let decoder = PacketDecoder::new(det.model, Calibration::builtin(det.model), options)
+        let mut decoder = PacketDecoder::new(det.model, Calibration::builtin(det.model), options)
             .map_err(|e| self.lidar_err(e))?;
+        if let (true, Some((lo, hi, yaw))) = (self.points, self.window) {
+            decoder.restrict_to_azimuths(lo, hi, yaw);
+        }
         self.model = Some(det.model.name().to_string());
         self.assembler = Some(Box::new(
             ScanAssembler::new(decoder, self.cfg).map_err(|e| self.lidar_err(e))?,
@@ -195,9 +216,9 @@ impl<'d> ScanSource<'d> {
                 continue;
             }
             let a = self.assembler.as_mut().expect("started");
-            while let Some((p, t)) = self.pending.pop_front() {
+            while let Some((s, n, t)) = self.pending.pop_front() {
                 // A bad packet is counted by the assembler and skipped; the stream goes on.
-                let _ = a.push(&p, Some(t));
+                let _ = a.push(&self.arena[s..s + n], Some(t));
                 let mut got = false;
                 while let Some(s) = a.pop() {
                     self.ready.push_back(s);

@@ -343,12 +343,52 @@ pub struct PacketInfo {
     pub group_azimuth: [u16; BLOCKS],
     /// Index in the output buffer of each group's first point; `group_start[groups]` is the end.
     pub group_start: [usize; BLOCKS + 1],
+    /// Points of each group that passed the range filter, decoded or not (see
+    /// [`PacketDecoder::restrict_to_azimuths`]); 0 with `azimuths_only`.
+    pub group_points: [u16; BLOCKS],
+    /// Firing time of each group's first and last such point, ns (when it has any).
+    pub group_first_ns: [i64; BLOCKS],
+    /// See `group_first_ns`.
+    pub group_last_ns: [i64; BLOCKS],
 }
 
 impl PacketInfo {
     /// Points this packet added.
     pub fn points(&self) -> usize {
         self.group_start[self.groups] - self.group_start[0]
+    }
+
+    /// Points this packet held after the range filter, whether decoded or not.
+    pub fn counted(&self) -> usize {
+        self.group_points[..self.groups]
+            .iter()
+            .map(|&n| n as usize)
+            .sum()
+    }
+}
+
+/// Firing azimuths (0.01°) whose points can land inside an azimuth window: prefix counts of
+/// a 36,000-entry mask, so any arc is tested in O(1).
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct FiringMask {
+    prefix: Vec<u32>,
+}
+
+impl FiringMask {
+    /// Whether any azimuth of the arc `[lo, lo + len]` (wrapping at 360°) is kept.
+    fn any(&self, lo: i64, len: i64) -> bool {
+        let n = AZIMUTH_UNITS as i64;
+        if len + 1 >= n {
+            return self.prefix[n as usize] > 0;
+        }
+        let a = lo.rem_euclid(n);
+        let b = a + len + 1;
+        let count = |x: i64, y: i64| self.prefix[y as usize] - self.prefix[x as usize];
+        if b <= n {
+            count(a, b) > 0
+        } else {
+            count(a, n) > 0 || count(0, b - n) > 0
+        }
     }
 }
 
@@ -365,6 +405,12 @@ pub struct PacketDecoder {
     offset_us: [f32; 32],
     /// velodyne_decoder's timing table, `[group][channel]`, s.
     vd_timing: [[f32; 32]; BLOCKS],
+    /// Smallest and largest `offset_us`.
+    offset_us_range: (f32, f32),
+    /// Per group: smallest and largest `vd_timing[g][ch] - vd_timing[g][0]`.
+    vd_dt_range: [(f32, f32); BLOCKS],
+    /// Blocks whose firings cannot reach the window are counted, not decoded.
+    mask: Option<std::sync::Arc<FiringMask>>,
 }
 
 impl PacketDecoder {
@@ -398,9 +444,73 @@ impl PacketDecoder {
             options,
             geometry,
             offset_ns,
+            offset_us_range: offset_us
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, z), &v| {
+                    (a.min(v), z.max(v))
+                }),
+            vd_dt_range: std::array::from_fn(|g| {
+                vd_timing[g]
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, z), &v| {
+                        let dt = v - vd_timing[g][0];
+                        (a.min(dt), z.max(dt))
+                    })
+            }),
             offset_us,
             vd_timing,
+            mask: None,
         })
+    }
+
+    /// Decodes from now on only the firing blocks whose points can land within
+    /// `[min_deg, max_deg]` of vehicle azimuth θ = atan2(y, x) + `yaw_deg` (degrees,
+    /// counter-clockwise, 0 = forward; the range image's convention). Points of the other
+    /// blocks are still range-filtered and counted ([`PacketInfo::group_points`], first and
+    /// last times) but not decoded, so scans keep their counts, times and cuts while holding
+    /// only the points near the window (some outside it: whole blocks are kept or skipped).
+    ///
+    /// The bound is analytic: a laser's point lies at θ = −(α − rot) + atan2(h, xy(d)) + yaw
+    /// for firing azimuth α, azimuth correction rot, horizontal offset h and in-plane
+    /// distance xy(d) = d·cos ω + offset, monotone in d over the range filter, so each
+    /// laser's offset from −α spans a known interval; 0.1° of slack covers the f32 tables.
+    /// A calibration whose in-plane distance can reach zero (any angle possible) keeps all.
+    pub fn restrict_to_azimuths(&mut self, min_deg: f64, max_deg: f64, yaw_deg: f64) {
+        const SLACK_DEG: f64 = 0.1;
+        let span = max_deg - min_deg;
+        let r = self.options.range;
+        let (dmin, dmax) = (r.min_m.max(0.0) as f64, r.max_m.min(1e4) as f64);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut bounded = span.is_finite() && span < 360.0 && yaw_deg.is_finite();
+        for l in &self.geometry.lasers {
+            let rot = (l.sin_rot as f64).atan2(l.cos_rot as f64).to_degrees();
+            let xy = |d: f64| d * l.cos_el as f64 + l.xy_off as f64;
+            if !(xy(dmin) > 0.0 && xy(dmax) > 0.0) {
+                bounded = false;
+                break;
+            }
+            let h = l.h_off as f64;
+            for phi in [h.atan2(xy(dmin)), h.atan2(xy(dmax))] {
+                let off = rot + phi.to_degrees();
+                lo = lo.min(off);
+                hi = hi.max(off);
+            }
+        }
+        if !bounded {
+            self.mask = None;
+            return;
+        }
+        let (lo, hi) = (lo - SLACK_DEG, hi + SLACK_DEG);
+        let mut prefix = Vec::with_capacity(AZIMUTH_UNITS as usize + 1);
+        prefix.push(0u32);
+        for a in 0..AZIMUTH_UNITS {
+            // The arc of θ this firing azimuth can give, relative to the window's start.
+            let from = (-(a as f64) / 100.0 + lo + yaw_deg - min_deg).rem_euclid(360.0);
+            let width = hi - lo;
+            let hit = from <= span || from + width >= 360.0;
+            prefix.push(prefix[a as usize] + hit as u32);
+        }
+        self.mask = Some(std::sync::Arc::new(FiringMask { prefix }));
     }
 
     /// A decoder with the model's built-in calibration and default options.
@@ -500,6 +610,9 @@ impl PacketDecoder {
             groups: ngroups,
             group_azimuth: [0; BLOCKS],
             group_start: [out.len(); BLOCKS + 1],
+            group_points: [0; BLOCKS],
+            group_first_ns: [0; BLOCKS],
+            group_last_ns: [0; BLOCKS],
         };
         for g in 0..ngroups {
             info.group_azimuth[g] = az[g * step];
@@ -564,6 +677,32 @@ impl PacketDecoder {
             ReturnType::Strongest
         };
         let period = (self.model.group_period_ns() as f32) / 1000.0;
+        // Which blocks to decode: the arc of firing azimuths a block spans (its base plus the
+        // largest interpolation step, a unit of rounding either side) against the mask.
+        let mut keep = [true; BLOCKS];
+        if let Some(mask) = &self.mask {
+            for (b, k) in keep.iter_mut().enumerate() {
+                let g = b / step;
+                // Both factors are >= 0, so the extremes come from the extreme channels.
+                let (lo, hi) = match self.options.interpolation {
+                    AzimuthInterpolation::PacketRate => {
+                        let (a, z) = self.vd_dt_range[g];
+                        ((rate * a) as f64, (rate * z) as f64)
+                    }
+                    _ => {
+                        let (a, z) = self.offset_us_range;
+                        (
+                            ((diff[b] * a) / period) as f64,
+                            ((diff[b] * z) / period) as f64,
+                        )
+                    }
+                };
+                let (lo, hi) = (lo.min(hi), lo.max(hi));
+                let from = base[b] as i64 + lo.floor() as i64 - 1;
+                let to = base[b] as i64 + hi.ceil() as i64 + 1;
+                *k = mask.any(from, to - from);
+            }
+        }
         // One block's points, column by column, appended to `out` with one copy per column:
         // ten `Vec::push` per point cost more than the rest of the loop.
         let mut col_x = [0f32; 32];
@@ -589,6 +728,8 @@ impl PacketDecoder {
             };
             let group_time = packet_time_ns + g as i64 * self.model.group_period_ns();
             let mut n = 0usize;
+            let mut counted = 0u16;
+            let (mut first_ns, mut last_ns) = (0i64, 0i64);
             for ch in 0..32 {
                 let raw = u16::from_le_bytes([block[ch * 3], block[ch * 3 + 1]]);
                 if raw == 0 {
@@ -628,6 +769,15 @@ impl PacketDecoder {
                 if !(d >= range.min_m && d <= range.max_m) {
                     continue;
                 }
+                let time = group_time + self.offset_ns[ch];
+                if counted == 0 {
+                    first_ns = time;
+                }
+                last_ns = time;
+                counted += 1;
+                if !keep[b] {
+                    continue;
+                }
                 let v = match self.options.interpolation {
                     AzimuthInterpolation::PacketRate => {
                         let dt = self.vd_timing[g][ch] - self.vd_timing[g][0];
@@ -645,7 +795,7 @@ impl PacketDecoder {
                 col_int[k] = intensity;
                 col_ring[k] = l.ring;
                 col_laser[k] = laser as u8;
-                col_time[k] = group_time + self.offset_ns[ch];
+                col_time[k] = time;
                 col_az[k] = azimuth;
                 col_range[k] = d;
                 col_type[k] = return_type;
@@ -661,6 +811,13 @@ impl PacketDecoder {
             out.azimuth.extend_from_slice(&col_az[..n]);
             out.range_m.extend_from_slice(&col_range[..n]);
             out.return_type.extend_from_slice(&col_type[..n]);
+            if counted > 0 {
+                if info.group_points[g] == 0 {
+                    info.group_first_ns[g] = first_ns;
+                }
+                info.group_last_ns[g] = last_ns;
+                info.group_points[g] += counted;
+            }
         }
         info.group_start[ngroups] = out.len();
         Ok(info)
@@ -875,6 +1032,40 @@ pub(crate) mod tests {
         assert_eq!(out.azimuth[16], 120);
         assert!(out.range_m.iter().all(|&r| (r - 10.0).abs() < 1e-5));
         assert!(out.return_type.iter().all(|&r| r == ReturnType::Strongest));
+    }
+
+    #[test]
+    fn restricted_decoding_counts_what_it_skips() {
+        // A whole turn of single and dual packets: the restricted decoder reports the same
+        // counts and first/last times per group, and decodes every point of the window.
+        let full = PacketDecoder::builtin(Model::Vlp16);
+        let mut part = full.clone();
+        part.restrict_to_azimuths(-45.0, 45.0, 0.0);
+        for mode in [0x37u8, 0x39] {
+            let step = if mode == 0x39 { 40 } else { 20 };
+            let per_packet = if mode == 0x39 { 6 } else { 12 } * step;
+            let (mut a_n, mut b_n) = (0, 0);
+            for k in 0..(36000 / per_packet as u32) {
+                let p = synth((k * per_packet as u32) as u16, step, 5000, k * 1000, mode);
+                let (mut a, mut b) = (PointBuffer::default(), PointBuffer::default());
+                let ia = full.decode(0, &p, 7, &mut a).unwrap();
+                let ib = part.decode(0, &p, 7, &mut b).unwrap();
+                assert_eq!(ia.group_points, ib.group_points, "packet {k}");
+                assert_eq!(ia.group_first_ns, ib.group_first_ns, "packet {k}");
+                assert_eq!(ia.group_last_ns, ib.group_last_ns, "packet {k}");
+                assert_eq!(ia.counted(), a.len());
+                let front = |pb: &PointBuffer| {
+                    (0..pb.len())
+                        .filter(|&i| pb.azimuth[i] <= 4500 || pb.azimuth[i] >= 31500)
+                        .map(|i| (pb.x[i], pb.y[i], pb.time_ns[i], pb.return_type[i]))
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(front(&a), front(&b), "packet {k}");
+                a_n += a.len();
+                b_n += b.len();
+            }
+            assert!(b_n * 3 < a_n, "mode {mode:#x}: decoded {b_n} of {a_n}");
+        }
     }
 
     #[test]

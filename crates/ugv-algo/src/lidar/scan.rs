@@ -19,7 +19,9 @@ use std::collections::VecDeque;
 
 use crate::lidar::error::{LidarError, Result};
 use crate::lidar::geometry::PointBuffer;
-use crate::lidar::packet::{azimuth_step, parse_header, Model, PacketDecoder, ReturnMode};
+use crate::lidar::packet::{
+    azimuth_step, parse_header, Model, PacketDecoder, PacketInfo, ReturnMode,
+};
 use crate::lidar::time::{ClockResolver, ClockStats, ClockSummary};
 
 /// Where in the sweep a scan's timestamp is taken.
@@ -98,7 +100,8 @@ pub struct ScanMeta {
     pub index: u64,
     /// Packets that contributed firings.
     pub packets: u32,
-    /// Points.
+    /// Points after the range filter (all of them, also when the decoder was restricted to
+    /// an azimuth window and `Scan::points` holds fewer).
     pub points: usize,
     /// Timestamp per [`ScanConfig::stamp_at`], ns on the time base.
     pub stamp_ns: i64,
@@ -160,6 +163,7 @@ pub struct AssemblerStats {
 
 struct Building {
     points: PointBuffer,
+    counted: usize,
     packets: u32,
     first_point_ns: Option<i64>,
     last_point_ns: i64,
@@ -186,6 +190,7 @@ impl Building {
     fn new(capacity: usize, partial_start: bool, mode: ReturnMode) -> Self {
         Building {
             points: PointBuffer::with_capacity(capacity),
+            counted: 0,
             packets: 0,
             first_point_ns: None,
             last_point_ns: 0,
@@ -235,13 +240,15 @@ impl Building {
         self.last_group_ns = group_ns;
     }
 
-    /// Records the points appended since `from`.
-    fn note_points(&mut self, from: usize) {
-        if self.points.len() > from {
+    /// Records group `g`'s points (decoded or only counted).
+    fn note_points(&mut self, info: &PacketInfo, g: usize) {
+        let n = info.group_points[g] as usize;
+        if n > 0 {
             if self.first_point_ns.is_none() {
-                self.first_point_ns = Some(self.points.time_ns[from]);
+                self.first_point_ns = Some(info.group_first_ns[g]);
             }
-            self.last_point_ns = *self.points.time_ns.last().expect("non-empty");
+            self.last_point_ns = info.group_last_ns[g];
+            self.counted += n;
         }
     }
 }
@@ -369,7 +376,7 @@ impl ScanAssembler {
         let meta = ScanMeta {
             index: self.next_index,
             packets: b.packets,
-            points: b.points.len(),
+            points: b.counted,
             stamp_ns,
             first_point_ns: first,
             last_point_ns: last,
@@ -515,11 +522,10 @@ impl ScanAssembler {
             }
             let b = self.current.as_mut().expect("a scan is open");
             b.add_packet(host_ns, dev);
-            let start = b.points.len();
             let (s, e) = (info.group_start[g] - base, info.group_start[end] - base);
             b.points.extend_range(&self.scratch, s, e);
-            b.note_points(start);
             for gg in g..end {
+                b.note_points(&info, gg);
                 b.add_group(info.group_azimuth[gg], packet_time + gg as i64 * period);
             }
             g = end;
