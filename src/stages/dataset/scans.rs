@@ -10,7 +10,7 @@ use ugv_algo::lidar::{
 
 use super::config::{CutAt, LidarConfig, StreamClock};
 use super::BuildError;
-use crate::store::blob::BlobReader;
+use crate::store::blob::{BlobReader, BlobRef};
 use crate::store::manifest::Stream;
 use crate::store::reader::Drive;
 
@@ -35,10 +35,10 @@ pub struct ScanSource<'d> {
     header_clock: bool,
     rows: usize,
     next_row: usize,
-    /// Packets read but not yet assembled: (start in `arena`, length, time).
-    pending: VecDeque<(usize, usize, i64)>,
-    /// The bytes of the pending packets, one slice's worth; reused from slice to slice.
-    arena: Vec<u8>,
+    /// Packets listed but not yet assembled: where their bytes are, and their time. The
+    /// bytes are fetched when assembled (zero-copy from the blob reader's current chunk),
+    /// so a slice of rows costs its index columns, not 65,536 packets of memory.
+    pending: VecDeque<(BlobRef, i64)>,
     assembler: Option<Box<ScanAssembler>>,
     cfg: ScanConfig,
     range: RangeFilter,
@@ -77,7 +77,6 @@ impl<'d> ScanSource<'d> {
             rows: stream.rows as usize,
             next_row: 0,
             pending: VecDeque::new(),
-            arena: Vec::new(),
             assembler: None,
             cfg: ScanConfig {
                 cut_azimuth_deg: cfg.cut_angle_deg,
@@ -132,26 +131,18 @@ impl<'d> ScanSource<'d> {
                 .map(|t| t as i64)
                 .collect()
         };
-        if self.pending.is_empty() {
-            self.arena.clear();
-        }
-        for (r, t) in f.blob_refs()?.into_iter().zip(times) {
-            let start = self.arena.len();
-            self.arena.extend_from_slice(self.blobs.get(r)?);
-            self.pending.push_back((start, self.arena.len() - start, t));
-        }
+        self.pending.extend(f.blob_refs()?.into_iter().zip(times));
         self.next_row += len;
         Ok(true)
     }
 
     fn start(&mut self) -> Result<(), BuildError> {
-        let det = detect_model(
-            self.pending
-                .iter()
-                .take(DETECT_PACKETS)
-                .map(|&(s, n, _)| &self.arena[s..s + n]),
-        )
-        .map_err(|e| self.lidar_err(e))?;
+        let mut first = Vec::with_capacity(DETECT_PACKETS);
+        for &(r, _) in self.pending.iter().take(DETECT_PACKETS) {
+            first.push(self.blobs.get(r)?.to_vec());
+        }
+        let det =
+            detect_model(first.iter().map(|p| p.as_slice())).map_err(|e| self.lidar_err(e))?;
         let options = DecoderOptions {
             range: self.range,
             azimuths_only: !self.points,
@@ -216,9 +207,9 @@ impl<'d> ScanSource<'d> {
                 continue;
             }
             let a = self.assembler.as_mut().expect("started");
-            while let Some((s, n, t)) = self.pending.pop_front() {
+            while let Some((r, t)) = self.pending.pop_front() {
                 // A bad packet is counted by the assembler and skipped; the stream goes on.
-                let _ = a.push(&self.arena[s..s + n], Some(t));
+                let _ = a.push(self.blobs.get(r)?, Some(t));
                 let mut got = false;
                 while let Some(s) = a.pop() {
                     self.ready.push_back(s);
