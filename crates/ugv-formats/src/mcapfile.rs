@@ -1102,31 +1102,55 @@ struct Selected<'b> {
     end: usize,
 }
 
-/// Decompresses a whole chunk in one call, or `None` when it cannot (unknown compression,
-/// a declared size beyond the reservation bound, or damage): the caller then uses the
-/// recovering decoder, which keeps whatever prefix decodes.
-fn decompress_whole(h: &records::ChunkHeader, data: &[u8]) -> Option<Vec<u8>> {
+/// Decompresses a whole chunk in one call into `out` (cleared first), or false when it cannot
+/// (unknown compression, a declared size beyond the reservation bound, or damage): the
+/// caller then uses the recovering decoder, which keeps whatever prefix decodes.
+fn decompress_whole(
+    h: &records::ChunkHeader,
+    data: &[u8],
+    zstd_ctx: &mut Option<zstd::bulk::Decompressor<'static>>,
+    out: &mut Vec<u8>,
+) -> bool {
+    out.clear();
     if h.uncompressed_size > MAX_RESERVE
         || h.uncompressed_size > (data.len() as u64).saturating_mul(64)
     {
-        return None;
+        return false;
     }
     let size = h.uncompressed_size as usize;
     match h.compression.as_str() {
-        "zstd" => zstd::bulk::decompress(data, size)
-            .ok()
-            .filter(|v| v.len() == size),
+        "zstd" => {
+            let ctx = match zstd_ctx {
+                Some(c) => c,
+                None => match zstd::bulk::Decompressor::new() {
+                    Ok(c) => zstd_ctx.insert(c),
+                    Err(_) => return false,
+                },
+            };
+            out.reserve(size);
+            // Writes into spare capacity (no zeroing); more than `size` bytes is an error.
+            ctx.decompress_to_buffer(data, out).is_ok() && out.len() == size
+        }
         "lz4" => {
-            let mut out = Vec::with_capacity(size);
+            out.reserve(size);
             lz4_flex::frame::FrameDecoder::new(data)
                 .take(h.uncompressed_size)
-                .read_to_end(&mut out)
-                .ok()
-                .filter(|_| out.len() == size)
-                .map(|_| out)
+                .read_to_end(out)
+                .is_ok()
+                && out.len() == size
         }
-        _ => None,
+        _ => false,
     }
+}
+
+/// What a worker did to a chunk ahead of the visiting thread.
+enum Ahead {
+    /// Decompressed bytes (CRC not yet checked).
+    Bytes(Vec<u8>),
+    /// A stored (uncompressed) chunk whose CRC matched, or that has none.
+    Verified,
+    /// Neither: the visiting thread takes the recovering path, which reports the damage.
+    Failed,
 }
 
 /// Where a chunk lies in the file.
@@ -1437,21 +1461,39 @@ impl LogReader for McapFile {
                 }
             }
             let mut scratch = Vec::new();
-            let mut visit_one = |c: &Selected<'_>, pre: Option<Vec<u8>>| -> ControlFlow<()> {
+            // Buffers of visited chunks go back to the workers: a fresh chunk-sized buffer
+            // per chunk costs page faults and zeroing.
+            let pool: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::new());
+            let mut visit_one = |c: &Selected<'_>, pre: Ahead| -> ControlFlow<()> {
                 let pos = ChunkPos {
                     chunk: c.start as u64,
                     data: (c.end - c.data.len()) as u64,
                     end: c.end as u64,
                 };
-                // A chunk decompressed ahead is visited as stored bytes; anything the
-                // one-shot path could not decode goes through the recovering decoder.
+                // A chunk decompressed or verified ahead is visited as stored bytes; anything
+                // the one-shot path could not decode goes through the recovering decoder.
                 let r = match pre {
-                    Some(bytes) => {
+                    Ahead::Bytes(bytes) => {
                         let mut raw = c.header.clone();
                         raw.compression = String::new();
-                        decode_chunk(&mut scratch, &raw, &bytes, true, pos, true, &mut visit)
+                        let r =
+                            decode_chunk(&mut scratch, &raw, &bytes, true, pos, true, &mut visit);
+                        let mut p = pool.lock().expect("pool lock");
+                        if p.len() < 4 {
+                            p.push(bytes);
+                        }
+                        r
                     }
-                    None => decode_chunk(
+                    Ahead::Verified => decode_chunk(
+                        &mut scratch,
+                        &c.header,
+                        &c.data,
+                        true,
+                        pos,
+                        false,
+                        &mut visit,
+                    ),
+                    Ahead::Failed => decode_chunk(
                         &mut scratch,
                         &c.header,
                         &c.data,
@@ -1467,26 +1509,47 @@ impl LogReader for McapFile {
                 release(c.start, c.end);
                 r.flow
             };
-            let parallel =
-                selected.len() >= 4 && selected.iter().all(|c| !c.header.compression.is_empty());
-            if parallel {
+            // Workers decompress (or CRC-check stored) chunks two ahead while this thread
+            // visits them in file order.
+            if selected.len() >= 4 {
                 std::thread::scope(|scope| {
                     const WORKERS: usize = 2;
                     let mut rxs = Vec::new();
                     for w in 0..WORKERS {
-                        let (tx, rx) = std::sync::mpsc::sync_channel::<Option<Vec<u8>>>(2);
+                        let (tx, rx) = std::sync::mpsc::sync_channel::<Ahead>(2);
                         rxs.push(rx);
                         let sel = &selected;
+                        let pool = &pool;
                         scope.spawn(move || {
+                            let mut zstd_ctx = None;
                             for c in sel.iter().skip(w).step_by(WORKERS) {
-                                if tx.send(decompress_whole(&c.header, &c.data)).is_err() {
+                                let ahead = if c.header.compression.is_empty() {
+                                    let crc = c.header.uncompressed_crc;
+                                    if c.data.len() as u64 == c.header.uncompressed_size
+                                        && (crc == 0 || crc32(&c.data) == crc)
+                                    {
+                                        Ahead::Verified
+                                    } else {
+                                        Ahead::Failed
+                                    }
+                                } else {
+                                    let mut out =
+                                        pool.lock().expect("pool lock").pop().unwrap_or_default();
+                                    if decompress_whole(&c.header, &c.data, &mut zstd_ctx, &mut out)
+                                    {
+                                        Ahead::Bytes(out)
+                                    } else {
+                                        Ahead::Failed
+                                    }
+                                };
+                                if tx.send(ahead).is_err() {
                                     return;
                                 }
                             }
                         });
                     }
                     for (i, c) in selected.iter().enumerate() {
-                        let pre = rxs[i % WORKERS].recv().ok().flatten();
+                        let pre = rxs[i % WORKERS].recv().unwrap_or(Ahead::Failed);
                         if visit_one(c, pre).is_break() {
                             break;
                         }
@@ -1496,7 +1559,7 @@ impl LogReader for McapFile {
                 });
             } else {
                 for c in &selected {
-                    if visit_one(c, None).is_break() {
+                    if visit_one(c, Ahead::Failed).is_break() {
                         break;
                     }
                 }
@@ -1529,6 +1592,96 @@ impl LogReader for McapFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An MCAP written by the `mcap` crate with many small chunks, 40 messages of 1000 bytes.
+    fn many_chunks(compression: Option<mcap::Compression>) -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(3000))
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        let ch = w
+            .add_channel(0, "/blob", "application/octet-stream", &BTreeMap::new())
+            .unwrap();
+        for i in 0..40u64 {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: 1_000 + i,
+                publish_time: 1_000 + i,
+            };
+            let data: Vec<u8> = (0..1000u64).map(|j| (i * 31 + j * 7) as u8).collect();
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    fn read_bytes(bytes: Vec<u8>) -> (Vec<(u64, Vec<u8>)>, ReadReport) {
+        let mut f = McapFile::from_bytes("t.mcap", bytes).unwrap();
+        let mut got = Vec::new();
+        let report = f
+            .read(&Filter::default(), &mut |m| {
+                got.push((m.log_time_ns, m.data.to_vec()));
+                ControlFlow::Continue(())
+            })
+            .unwrap();
+        (got, report)
+    }
+
+    #[test]
+    fn a_damaged_chunk_read_ahead_is_reported_and_the_others_kept() {
+        // The chunks are decompressed (or CRC-checked, when stored) on worker threads ahead of
+        // the visit: damage found there must still be reported at the right chunk.
+        for compression in [
+            None,
+            Some(mcap::Compression::Zstd),
+            Some(mcap::Compression::Lz4),
+        ] {
+            let clean = many_chunks(compression);
+            let (all, report) = read_bytes(clean.clone());
+            assert_eq!(all.len(), 40, "{compression:?}");
+            assert!(
+                report.damage.is_empty(),
+                "{compression:?}: {:?}",
+                report.damage
+            );
+            let summary = mcap::Summary::read(&clean).unwrap().expect("summary");
+            let chunks = &summary.chunk_indexes;
+            assert!(
+                chunks.len() >= 8,
+                "{compression:?}: {} chunks",
+                chunks.len()
+            );
+            let victim = &chunks[3];
+            let mut bad = clean.clone();
+            // A byte near the chunk's end: message payload (stored) or compressed stream.
+            let at = (victim.chunk_start_offset + victim.chunk_length - 20) as usize;
+            bad[at] ^= 0x5A;
+            let (got, report) = read_bytes(bad);
+            assert_eq!(
+                report.damage.len(),
+                1,
+                "{compression:?}: {:?}",
+                report.damage
+            );
+            let d = &report.damage[0];
+            assert_eq!(
+                d.offset, victim.chunk_start_offset,
+                "{compression:?}: {d:?}"
+            );
+            // A bad CRC drops the whole chunk; a decompression failure keeps the records
+            // before it. Either way the other chunks' messages are intact and in order.
+            let (lo, hi) = (victim.message_start_time, victim.message_end_time);
+            let outside: Vec<_> = all.iter().filter(|(t, _)| *t < lo || *t > hi).collect();
+            let kept: Vec<_> = got.iter().filter(|(t, _)| *t < lo || *t > hi).collect();
+            assert_eq!(kept, outside, "{compression:?}");
+            assert!(got.len() < all.len(), "{compression:?}");
+            for (t, data) in &got {
+                assert_eq!(all.iter().find(|(u, _)| u == t).unwrap().1, *data);
+            }
+        }
+    }
 
     #[test]
     fn crc32_matches_reference() {
