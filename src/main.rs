@@ -428,7 +428,33 @@ enum StampArg {
     End,
 }
 
+/// Tunes glibc's malloc for long pipelined runs: one arena, and free memory above 1 MiB at
+/// the top of the heap handed back.
+///
+/// The stages hand buffers between threads (a producer assembles scans, workers free them).
+/// With glibc's defaults (eight arenas per core, a trim threshold that grows with the
+/// largest freed block) the freed memory scatters over as many heaps as threads and is kept:
+/// build-dataset's peak RSS grew 16–30 % from a 10- to a 60-minute drive; with these two
+/// settings 8–9 %, at the same speed (docs/performance.md). `MALLOC_ARENA_MAX` or
+/// `MALLOC_TRIM_THRESHOLD_` in the environment still win.
+fn tune_malloc() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        let unset = |v: &str| std::env::var_os(v).is_none();
+        // SAFETY: mallopt only sets allocator parameters; called before any thread starts.
+        unsafe {
+            if unset("MALLOC_ARENA_MAX") {
+                libc::mallopt(libc::M_ARENA_MAX, 1);
+            }
+            if unset("MALLOC_TRIM_THRESHOLD_") {
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 20);
+            }
+        }
+    }
+}
+
 fn main() -> ExitCode {
+    tune_malloc();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
