@@ -39,6 +39,10 @@ pub struct CameraIndex {
     layouts: Vec<FrameKind>,
     /// Index into `layouts` of each sorted frame.
     layout: Vec<u16>,
+    /// After [`CameraIndex::keep_only`]: each kept frame's position among all sorted frames.
+    kept: Option<Vec<u32>>,
+    /// Frames of the stream.
+    total: usize,
 }
 
 impl CameraIndex {
@@ -117,7 +121,32 @@ impl CameraIndex {
             blobs: order.iter().map(|&i| refs[i]).collect(),
             layouts,
             layout,
+            kept: None,
+            total: order.len(),
         })
+    }
+
+    /// Frames of the stream (also after [`CameraIndex::keep_only`]).
+    pub fn total(&self) -> usize {
+        self.total
+    }
+
+    /// Position of frame `i` among all of the stream's frames sorted by time.
+    pub fn frame(&self, i: usize) -> usize {
+        self.kept.as_ref().map_or(i, |k| k[i] as usize)
+    }
+
+    /// Keeps only the frames at sorted positions `used` (ascending, distinct): the write pass
+    /// needs the frames samples use, not a drive's every frame (a third of them at 30 Hz
+    /// camera / 10 Hz LiDAR), so the index no longer grows with the drive's frame count.
+    /// Frame `used[j]` becomes frame `j`.
+    pub fn keep_only(&mut self, used: &[usize]) {
+        debug_assert!(used.windows(2).all(|w| w[0] < w[1]));
+        self.times = used.iter().map(|&i| self.times[i]).collect();
+        self.rows = used.iter().map(|&i| self.rows[i]).collect();
+        self.blobs = used.iter().map(|&i| self.blobs[i]).collect();
+        self.layout = used.iter().map(|&i| self.layout[i]).collect();
+        self.kept = Some(used.iter().map(|&i| self.frame(i) as u32).collect());
     }
 
     /// The layout of sorted frame `i`.

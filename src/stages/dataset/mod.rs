@@ -188,17 +188,131 @@ struct DriveCtx {
     lidar_model: Option<String>,
 }
 
+/// One planned sample. Kept small and free of heap allocations: the plan is the only part
+/// of a build that grows with the drive (72 bytes a sample instead of ~220 plus two
+/// allocations), which keeps peak memory flat between a 10- and a 60-minute drive.
+/// (`cam` and `class` as u32: 4 billion frames or classes are beyond any drive.)
 #[derive(Debug, Clone)]
 struct Planned {
-    drive: usize,
-    key: String,
+    drive: u32,
+    /// LiDAR trigger: `seq` is the scan number and the time the scan's.
+    lidar: bool,
+    /// Scan number (LiDAR trigger) or frame number (camera trigger): the key's number.
+    seq: u64,
     time_ns: i64,
-    scan: Option<u64>,
-    cam: Option<usize>,
-    skew_ns: Option<i64>,
+    /// The camera frame, an index into the drive's [`CameraIndex`].
+    cam: Option<u32>,
     steering: Option<f64>,
-    class: Option<usize>,
-    corruption: Vec<Corruption>,
+    class: Option<u32>,
+    corruption: Corruptions,
+}
+
+impl Planned {
+    /// Index of the sample's drive.
+    fn di(&self) -> usize {
+        self.drive as usize
+    }
+
+    /// The sample key, `{drive}-{number:06}`.
+    fn key(&self, ctxs: &[DriveCtx]) -> String {
+        self.key_in(&ctxs[self.di()])
+    }
+
+    /// The same, given the sample's drive.
+    fn key_in(&self, ctx: &DriveCtx) -> String {
+        format!("{}-{:06}", ctx.name, self.seq)
+    }
+
+    fn cam(&self) -> Option<usize> {
+        self.cam.map(|c| c as usize)
+    }
+
+    /// The LiDAR scan.
+    fn scan(&self) -> Option<u64> {
+        self.lidar.then_some(self.seq)
+    }
+
+    /// Camera time − scan time (LiDAR trigger with a camera).
+    fn skew_ns(&self, ctx: &DriveCtx) -> Option<i64> {
+        match (self.lidar, self.cam(), &ctx.camera) {
+            (true, Some(c), Some((_, idx))) => Some(idx.times[c] - self.time_ns),
+            _ => None,
+        }
+    }
+
+    fn class(&self) -> Option<usize> {
+        self.class.map(|c| c as usize)
+    }
+}
+
+/// A sample's corruption per epoch: two bits an epoch inline up to 32 epochs, else boxed.
+#[derive(Debug, Clone, Default)]
+enum Corruptions {
+    #[default]
+    Empty,
+    Packed {
+        bits: u64,
+        len: u8,
+    },
+    // A thin pointer keeps the enum at 16 bytes; a bare Vec (24) or Box<[_]> (16 + tag) would not.
+    #[allow(clippy::box_collection)]
+    Boxed(Box<Vec<Corruption>>),
+}
+
+impl Corruptions {
+    const INLINE: usize = 32;
+
+    fn code(c: Corruption) -> u64 {
+        match c {
+            Corruption::None => 0,
+            Corruption::Camera => 1,
+            Corruption::Lidar => 2,
+        }
+    }
+
+    fn push(&mut self, c: Corruption) {
+        *self = match std::mem::take(self) {
+            Corruptions::Empty => Corruptions::Packed {
+                bits: Self::code(c),
+                len: 1,
+            },
+            Corruptions::Packed { bits, len } if (len as usize) < Self::INLINE => {
+                Corruptions::Packed {
+                    bits: bits | Self::code(c) << (2 * len as u64),
+                    len: len + 1,
+                }
+            }
+            other => {
+                let mut v: Vec<Corruption> = other.iter().collect();
+                v.push(c);
+                Corruptions::Boxed(Box::new(v))
+            }
+        };
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Corruptions::Empty => 0,
+            Corruptions::Packed { len, .. } => *len as usize,
+            Corruptions::Boxed(b) => b.len(),
+        }
+    }
+
+    fn get(&self, e: usize) -> Corruption {
+        match self {
+            Corruptions::Packed { bits, len } if e < *len as usize => match (bits >> (2 * e)) & 3 {
+                0 => Corruption::None,
+                1 => Corruption::Camera,
+                _ => Corruption::Lidar,
+            },
+            Corruptions::Boxed(b) => b[e],
+            _ => panic!("epoch {e} of {} scheduled", self.len()),
+        }
+    }
+
+    fn iter(&self) -> impl Iterator<Item = Corruption> + '_ {
+        (0..self.len()).map(|e| self.get(e))
+    }
 }
 
 /// Drop counters by reason, in a fixed order of names.
@@ -340,6 +454,30 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     }
     let balance_before = balance(&plan, &ctxs, &cfg);
     rebalance(&mut plan, &ctxs, &cfg, &mut drops);
+    // The plan lives through the whole write pass: drop the slack of its doublings, and
+    // keep only the camera frames samples use.
+    plan.shrink_to_fit();
+    for (di, ctx) in ctxs.iter_mut().enumerate() {
+        // Labels are in the plan now; their signals are not needed again.
+        ctx.steering = None;
+        ctx.track = None;
+        let Some((_, idx)) = ctx.camera.as_mut() else {
+            continue;
+        };
+        let mut used: Vec<usize> = plan
+            .iter()
+            .filter(|p| p.di() == di)
+            .filter_map(|p| p.cam())
+            .collect();
+        used.sort_unstable();
+        used.dedup();
+        idx.keep_only(&used);
+        for p in plan.iter_mut().filter(|p| p.di() == di) {
+            if let Some(c) = p.cam() {
+                p.cam = Some(used.binary_search(&c).expect("a used frame is kept") as u32);
+            }
+        }
+    }
     if plan.is_empty() {
         return Err(BuildError::Empty(format!(
             "every candidate sample was dropped ({}); check the alignment and label settings",
@@ -664,7 +802,7 @@ fn plan_drive(
                     drops.add("incomplete_scan");
                     continue;
                 }
-                let (cam, skew_ns) = match &ctx.camera {
+                let (cam, _skew_ns) = match &ctx.camera {
                     Some((_, idx)) => match choose(&idx.times, t, cfg.camera.policy) {
                         None => {
                             drops.add("no_camera");
@@ -685,15 +823,14 @@ fn plan_drive(
                     continue;
                 };
                 plan.push(Planned {
-                    drive: di,
-                    key: format!("{}-{:06}", ctx.name, item.scan.meta.index),
+                    drive: di as u32,
+                    lidar: true,
+                    seq: item.scan.meta.index,
                     time_ns: t,
-                    scan: Some(item.scan.meta.index),
-                    cam,
-                    skew_ns,
+                    cam: cam.map(|c| c as u32),
                     steering,
-                    class,
-                    corruption: Vec::new(),
+                    class: class.map(|c| c as u32),
+                    corruption: Corruptions::Empty,
                 });
             }
             ctx.scans_seen = seen;
@@ -712,15 +849,14 @@ fn plan_drive(
                 };
                 last = Some(t);
                 plan.push(Planned {
-                    drive: di,
-                    key: format!("{}-{i:06}", ctx.name),
+                    drive: di as u32,
+                    lidar: false,
+                    seq: i as u64,
                     time_ns: t,
-                    scan: None,
-                    cam: Some(i),
-                    skew_ns: None,
+                    cam: Some(i as u32),
                     steering,
-                    class,
-                    corruption: Vec::new(),
+                    class: class.map(|c| c as u32),
+                    corruption: Corruptions::Empty,
                 });
             }
         }
@@ -733,7 +869,7 @@ fn balance_class(p: &Planned, cfg: &DatasetConfig) -> Option<usize> {
     if let Some(s) = p.steering {
         return Some(labels::steering_class(s, cfg.steering.straight_threshold));
     }
-    p.class
+    p.class()
 }
 
 /// Per split: steering class counts and environment class counts.
@@ -741,14 +877,14 @@ fn balance(plan: &[Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) -> BTreeMap
     type Counts<'a> = BTreeMap<&'a str, u64>;
     let mut out: BTreeMap<String, (Counts, Counts)> = BTreeMap::new();
     for p in plan {
-        let e = out.entry(ctxs[p.drive].split.clone()).or_default();
+        let e = out.entry(ctxs[p.di()].split.clone()).or_default();
         if let Some(s) = p.steering {
             *e.0.entry(
                 STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)],
             )
             .or_default() += 1;
         }
-        if let Some(c) = p.class {
+        if let Some(c) = p.class() {
             *e.1.entry(cfg.environment.classes[c].as_str()).or_default() += 1;
         }
     }
@@ -762,9 +898,9 @@ fn rebalance(plan: &mut Vec<Planned>, ctxs: &[DriveCtx], cfg: &DatasetConfig, dr
         return;
     }
     let train: Vec<usize> = (0..plan.len())
-        .filter(|&i| ctxs[plan[i].drive].split == cfg.splits.train)
+        .filter(|&i| ctxs[plan[i].di()].split == cfg.splits.train)
         .collect();
-    let keys: Vec<String> = train.iter().map(|&i| plan[i].key.clone()).collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(ctxs)).collect();
     let classes: Vec<usize> = train
         .iter()
         .map(|&i| balance_class(&plan[i], cfg).unwrap_or(1))
@@ -794,9 +930,9 @@ fn rebalance(plan: &mut Vec<Planned>, ctxs: &[DriveCtx], cfg: &DatasetConfig, dr
 
 fn assign_schedule(plan: &mut [Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) {
     let train: Vec<usize> = (0..plan.len())
-        .filter(|&i| ctxs[plan[i].drive].split == cfg.splits.train)
+        .filter(|&i| ctxs[plan[i].di()].split == cfg.splits.train)
         .collect();
-    let keys: Vec<String> = train.iter().map(|&i| plan[i].key.clone()).collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(ctxs)).collect();
     for epoch in 0..cfg.failures.epochs {
         let s = schedule::epoch_schedule(
             &keys,
@@ -859,12 +995,12 @@ fn produce<'p>(
     for chunk in items.chunks(BATCH) {
         let mut jobs = Vec::with_capacity(chunk.len());
         for p in chunk {
-            let jpeg = match (p.cam, &ctx.camera, cam_blobs.as_mut()) {
+            let jpeg = match (p.cam(), &ctx.camera, cam_blobs.as_mut()) {
                 (Some(ci), Some((_, idx)), Some(b)) => Some(b.get(idx.blobs[ci])?.to_vec()),
                 _ => None,
             };
             let mut scan = None;
-            if let (Some(src), Some(want)) = (src.as_mut(), p.scan) {
+            if let (Some(src), Some(want)) = (src.as_mut(), p.scan()) {
                 let item = loop {
                     let item = src.next_scan()?.ok_or_else(|| missing_scan(ctx, want))?;
                     match item.scan.meta.index.cmp(&want) {
@@ -892,6 +1028,7 @@ fn produce<'p>(
 struct Made {
     rec: SampleRecord,
     moments: Vec<Moments>,
+    range_shape: Option<[usize; 3]>,
 }
 
 /// The `.json` member of a sample.
@@ -920,40 +1057,48 @@ struct Written {
     channels: Vec<(String, Moments)>,
     skews: Vec<i64>,
     range_shape: Option<[usize; 3]>,
-    index: Vec<(String, String, String)>,
 }
 
-fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<Made, BuildError> {
+/// One sample's members and statistics; `rows` also fills the Parquet row's pixel columns.
+fn make(
+    job: &Job,
+    ctx: &DriveCtx,
+    cfg: &DatasetConfig,
+    train: bool,
+    rows: bool,
+) -> Result<Made, BuildError> {
     let p = job.p;
+    let key = p.key_in(ctx);
     let mut members: Vec<(&'static str, Vec<u8>)> = Vec::new();
     let mut moments = Vec::new();
     let mut row = ParquetRow {
-        key: p.key.clone(),
+        key: key.clone(),
         drive: ctx.name.clone(),
         route: ctx.route.clone(),
-        lidar_time_ns: p.scan.map(|_| p.time_ns),
-        lidar_scan: p.scan.map(|s| s as i64),
+        lidar_time_ns: p.scan().map(|_| p.time_ns),
+        lidar_scan: p.scan().map(|s| s as i64),
         camera_time_ns: None,
         camera_frame: None,
-        skew_ns: p.skew_ns,
+        skew_ns: p.skew_ns(ctx),
         steering: p.steering,
         steering_class: p.steering.map(|s| {
             STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)].to_string()
         }),
-        class: p.class.map(|c| cfg.environment.classes[c].clone()),
-        class_index: p.class.map(|c| c as i64),
+        class: p.class().map(|c| cfg.environment.classes[c].clone()),
+        class_index: p.class().map(|c| c as i64),
         corruption: p.corruption.iter().map(|c| c.name().to_string()).collect(),
         rgb: None,
         range: None,
     };
     let mut camera_frame = None;
+    let mut range_shape = None;
     let mut camera_time = None;
-    if let (Some(ci), Some(bytes), Some((_, idx))) = (p.cam, &job.jpeg, &ctx.camera) {
+    if let (Some(ci), Some(bytes), Some((_, idx))) = (p.cam(), &job.jpeg, &ctx.camera) {
         let (w, h) = (cfg.camera.width, cfg.camera.height);
         let px = camera::prepare(bytes, idx.kind(ci), w, h, cfg.camera.jpeg_scaling).map_err(
             |detail| BuildError::Frame {
                 path: ctx.drive.dir.clone(),
-                frame: ci,
+                frame: idx.frame(ci),
                 row: idx.rows[ci] as usize,
                 detail,
             },
@@ -964,7 +1109,9 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
         members.push(("rgb.png", camera::png_rgb(&px, w, h)));
         camera_frame = Some(idx.rows[ci] as usize);
         camera_time = Some(idx.times[ci]);
-        row.rgb = Some(px);
+        if rows {
+            row.rgb = Some(px);
+        }
     }
     row.camera_time_ns = camera_time;
     row.camera_frame = camera_frame.map(|f| f as i64);
@@ -997,7 +1144,10 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
         let shape = [channels, img.rows, img.columns];
         let npy = npy_f32(&shape, &vals);
         let hdr = npy.len() - vals.len() * 4;
-        row.range = Some(npy[hdr..].to_vec());
+        range_shape = Some(shape);
+        if rows {
+            row.range = Some(npy[hdr..].to_vec());
+        }
         match cfg.lidar.range_format {
             RangeFormat::Npy => members.push(("range.npy", npy)),
             RangeFormat::Png16 => {
@@ -1020,35 +1170,32 @@ fn make(job: &Job, ctx: &DriveCtx, cfg: &DatasetConfig, train: bool) -> Result<M
         }
     }
     let sj = SampleJson {
-        key: &p.key,
+        key: &key,
         drive: &ctx.name,
         route: ctx.route.as_deref(),
         split: &ctx.split,
         time_ns: p.time_ns,
-        lidar_time_ns: p.scan.map(|_| p.time_ns),
-        lidar_scan: p.scan,
+        lidar_time_ns: p.scan().map(|_| p.time_ns),
+        lidar_scan: p.scan(),
         lidar_points: job.scan.as_ref().map(|(s, _)| s.meta.points),
         camera_time_ns: camera_time,
         camera_frame,
-        skew_ms: p.skew_ns.map(|s| s as f64 / 1e6),
+        skew_ms: p.skew_ns(ctx).map(|s| s as f64 / 1e6),
         steering: p.steering,
         steering_class: p
             .steering
             .map(|s| STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)]),
-        class: p.class.map(|c| cfg.environment.classes[c].as_str()),
-        class_index: p.class,
+        class: p.class().map(|c| cfg.environment.classes[c].as_str()),
+        class_index: p.class(),
         corruption: p.corruption.iter().map(|c| c.name()).collect(),
     };
     let mut js = serde_json::to_vec(&sj).expect("sample json");
     js.push(b'\n');
     members.push(("json", js));
     Ok(Made {
-        rec: SampleRecord {
-            key: p.key.clone(),
-            members,
-            row,
-        },
+        rec: SampleRecord { key, members, row },
         moments,
+        range_shape,
     })
 }
 
@@ -1076,13 +1223,12 @@ fn write_all(
     // the rayon workers turn a batch into samples, and a writer thread appends the previous
     // batch to the shards (tar, Parquet, sha256) in sample order, so the output does not
     // depend on the thread count.
-    let (splits, channels, mut index, range_shape) = std::thread::scope(|scope| {
+    let (splits, channels, range_shape) = std::thread::scope(|scope| {
         let (wtx, wrx) = std::sync::mpsc::sync_channel::<(usize, Vec<Made>)>(1);
         let bar_w = bar.clone();
         let writer = scope.spawn(move || -> Result<_, BuildError> {
             let mut splits: BTreeMap<String, SplitShards> = BTreeMap::new();
             let mut channels: Vec<Moments> = Vec::new();
-            let mut index = Vec::new();
             let mut range_shape = None;
             for (di, made) in wrx {
                 let ctx = &ctxs[di];
@@ -1099,26 +1245,24 @@ fn write_all(
                             a.merge(b);
                         }
                     }
-                    if let Some(r) = &m.rec.row.range {
-                        let c = if cfg.lidar.intensity { 2 } else { 1 };
-                        let rows = r.len() / 4 / c / cfg.lidar.columns;
-                        range_shape = Some([c, rows, cfg.lidar.columns]);
+                    if m.range_shape.is_some() {
+                        range_shape = m.range_shape;
                     }
-                    index.push((m.rec.key.clone(), ctx.split.clone(), String::new()));
                     shards.push(m.rec)?;
                     bar_w.inc(1);
                 }
             }
-            Ok((splits, channels, index, range_shape))
+            Ok((splits, channels, range_shape))
         });
         let mut failed: Option<BuildError> = None;
         let mut start = 0;
         'drives: while start < plan.len() {
-            let di = plan[start].drive;
-            let end = start + plan[start..].iter().take_while(|p| p.drive == di).count();
+            let di = plan[start].di();
+            let end = start + plan[start..].iter().take_while(|p| p.di() == di).count();
             let ctx = &ctxs[di];
             let items = &plan[start..end];
             let train = ctx.split == cfg.splits.train;
+            let rows = req.format != OutFormat::Webdataset;
             let r = std::thread::scope(|inner| -> Result<bool, BuildError> {
                 let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
                 inner.spawn(move || {
@@ -1128,8 +1272,10 @@ fn write_all(
                 });
                 for batch in rx {
                     let jobs = batch?;
-                    let made: Result<Vec<Made>, BuildError> =
-                        jobs.par_iter().map(|j| make(j, ctx, cfg, train)).collect();
+                    let made: Result<Vec<Made>, BuildError> = jobs
+                        .par_iter()
+                        .map(|j| make(j, ctx, cfg, train, rows))
+                        .collect();
                     drop(jobs);
                     if wtx.send((di, made?)).is_err() {
                         // The writer stopped on an error; join() below reports it.
@@ -1146,7 +1292,7 @@ fn write_all(
                     break 'drives;
                 }
             }
-            skews.extend(items.iter().filter_map(|p| p.skew_ns));
+            skews.extend(items.iter().filter_map(|p| p.skew_ns(ctx)));
             start = end;
         }
         drop(wtx);
@@ -1176,36 +1322,11 @@ fn write_all(
     if channels.is_empty() {
         channels = vec![Moments::default(); names.len()];
     }
-    // Which shard holds each sample: walk the shards' key ranges in order.
-    let tar_or_pq: Vec<&ShardEntry> = {
-        let first_fmt = all.first().map(|s| s.format);
-        all.iter().filter(|s| Some(s.format) == first_fmt).collect()
-    };
-    let mut by_split: BTreeMap<&str, Vec<&ShardEntry>> = BTreeMap::new();
-    for s in tar_or_pq {
-        by_split.entry(s.split.as_str()).or_default().push(s);
-    }
-    let mut pos: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-    for (_, split, shard) in index.iter_mut() {
-        let list = &by_split[split.as_str()];
-        let (si, n) = pos.entry(split.clone()).or_insert((0, 0));
-        while *n >= list[*si].samples {
-            *si += 1;
-            *n = 0;
-        }
-        *shard = list[*si]
-            .path
-            .trim_end_matches(".tar")
-            .trim_end_matches(".parquet")
-            .to_string();
-        *n += 1;
-    }
     Ok(Written {
         shards: all,
         channels: names.into_iter().zip(channels).collect(),
         skews,
         range_shape,
-        index,
     })
 }
 
@@ -1247,7 +1368,7 @@ fn finish(
 ) -> Result<BuildOutcome, BuildError> {
     let mut split_counts: BTreeMap<String, u64> = BTreeMap::new();
     for p in plan {
-        *split_counts.entry(ctxs[p.drive].split.clone()).or_default() += 1;
+        *split_counts.entry(ctxs[p.di()].split.clone()).or_default() += 1;
     }
     let balance_after = balance(plan, ctxs, cfg);
     let channels: serde_json::Map<String, Value> = w
@@ -1262,16 +1383,16 @@ fn finish(
     });
     // Index of samples (the manifest's per-sample record), as Parquet beside the shards.
     let index_path = tmp.join("index.parquet");
-    let (index_bytes, index_sha) = write_index(&index_path, plan, ctxs, &w.index)?;
+    let (index_bytes, index_sha) = write_index(&index_path, plan, ctxs, &w.shards)?;
     let mut per_epoch = Vec::new();
     if schedule_applies {
         for e in 0..cfg.failures.epochs as usize {
             let mut c = BTreeMap::<&str, u64>::new();
             for p in plan
                 .iter()
-                .filter(|p| ctxs[p.drive].split == cfg.splits.train)
+                .filter(|p| ctxs[p.di()].split == cfg.splits.train)
             {
-                *c.entry(p.corruption[e].name()).or_default() += 1;
+                *c.entry(p.corruption.get(e).name()).or_default() += 1;
             }
             per_epoch.push(c);
         }
@@ -1308,8 +1429,8 @@ fn finish(
             "lossy": c.drive.manifest.lossy,
             "lidar_model": c.lidar_model,
             "scans_seen": c.scans_seen,
-            "camera_frames": c.camera.as_ref().map(|(_, i)| i.times.len()),
-            "samples": plan.iter().filter(|p| ctxs[p.drive].name == c.name).count(),
+            "camera_frames": c.camera.as_ref().map(|(_, i)| i.total()),
+            "samples": plan.iter().filter(|p| ctxs[p.di()].name == c.name).count(),
             "sources": c.drive.manifest.sources.iter().map(|s| json!({"path": Path::new(&s.path).file_name().map(|n| n.to_string_lossy().into_owned()), "format": s.format, "files": s.files})).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
         "samples": plan.len(),
@@ -1384,32 +1505,59 @@ fn write_index(
     path: &Path,
     plan: &[Planned],
     ctxs: &[DriveCtx],
-    index: &[(String, String, String)],
+    shards: &[ShardEntry],
 ) -> Result<(u64, String), BuildError> {
     use polars::prelude::*;
     let pe = |e: PolarsError| BuildError::Parquet {
         path: path.to_path_buf(),
         detail: e.to_string(),
     };
+    // Which shard holds each sample: the plan is in write order, so walk each split's
+    // shards (of the first format written; both formats cut at the same samples).
+    let first_fmt = shards.first().map(|s| s.format);
+    let mut by_split: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for s in shards.iter().filter(|s| Some(s.format) == first_fmt) {
+        let stem = s.path.trim_end_matches(".tar").trim_end_matches(".parquet");
+        let list = by_split.entry(s.split.as_str()).or_default();
+        list.extend(std::iter::repeat_n(stem, s.samples));
+    }
+    let mut taken: BTreeMap<&str, usize> = BTreeMap::new();
+    let mut shard_of = Vec::with_capacity(plan.len());
+    for p in plan {
+        let split = ctxs[p.di()].split.as_str();
+        let n = taken.entry(split).or_default();
+        shard_of.push(
+            by_split
+                .get(split)
+                .and_then(|l| l.get(*n))
+                .copied()
+                .ok_or_else(|| {
+                    BuildError::Config(format!(
+                        "internal: sample {} is in no {split} shard",
+                        p.key(ctxs)
+                    ))
+                })?,
+        );
+        *n += 1;
+    }
     let mut df = DataFrame::new(
         plan.len(),
         vec![
             Column::new(
                 "key".into(),
-                index.iter().map(|i| i.0.clone()).collect::<Vec<_>>(),
+                plan.iter().map(|p| p.key(ctxs)).collect::<Vec<_>>(),
             ),
             Column::new(
                 "split".into(),
-                index.iter().map(|i| i.1.clone()).collect::<Vec<_>>(),
+                plan.iter()
+                    .map(|p| ctxs[p.di()].split.as_str())
+                    .collect::<Vec<_>>(),
             ),
-            Column::new(
-                "shard".into(),
-                index.iter().map(|i| i.2.clone()).collect::<Vec<_>>(),
-            ),
+            Column::new("shard".into(), shard_of),
             Column::new(
                 "drive".into(),
                 plan.iter()
-                    .map(|p| ctxs[p.drive].name.clone())
+                    .map(|p| ctxs[p.di()].name.as_str())
                     .collect::<Vec<_>>(),
             ),
             Column::new(
@@ -1419,21 +1567,23 @@ fn write_index(
             Column::new(
                 "lidar_time_ns".into(),
                 plan.iter()
-                    .map(|p| p.scan.map(|_| p.time_ns))
+                    .map(|p| p.scan().map(|_| p.time_ns))
                     .collect::<Vec<_>>(),
             ),
             Column::new(
                 "camera_time_ns".into(),
                 plan.iter()
                     .map(|p| {
-                        p.cam
-                            .and_then(|c| ctxs[p.drive].camera.as_ref().map(|(_, i)| i.times[c]))
+                        p.cam()
+                            .and_then(|c| ctxs[p.di()].camera.as_ref().map(|(_, i)| i.times[c]))
                     })
                     .collect::<Vec<_>>(),
             ),
             Column::new(
                 "skew_ns".into(),
-                plan.iter().map(|p| p.skew_ns).collect::<Vec<_>>(),
+                plan.iter()
+                    .map(|p| p.skew_ns(&ctxs[p.di()]))
+                    .collect::<Vec<_>>(),
             ),
             Column::new(
                 "steering".into(),
@@ -1442,7 +1592,7 @@ fn write_index(
             Column::new(
                 "class_index".into(),
                 plan.iter()
-                    .map(|p| p.class.map(|c| c as i64))
+                    .map(|p| p.class().map(|c| c as i64))
                     .collect::<Vec<_>>(),
             ),
         ],
@@ -1456,4 +1606,39 @@ fn write_index(
         .finish(&mut df)
         .map_err(pe)?;
     Ok(h.finish())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn planned_samples_stay_small() {
+        // The plan is what grows with the drive; see the note on `Planned`.
+        assert!(
+            std::mem::size_of::<Planned>() <= 72,
+            "{}",
+            std::mem::size_of::<Planned>()
+        );
+        assert_eq!(std::mem::size_of::<Corruptions>(), 16);
+    }
+
+    #[test]
+    fn corruptions_round_trip_inline_and_boxed() {
+        let all = [Corruption::None, Corruption::Camera, Corruption::Lidar];
+        let want: Vec<Corruption> = (0..70).map(|i| all[(i * 7 + i / 3) % 3]).collect();
+        let mut c = Corruptions::default();
+        for (n, &x) in want.iter().enumerate() {
+            c.push(x);
+            assert_eq!(c.len(), n + 1);
+            assert_eq!(
+                c.iter().collect::<Vec<_>>(),
+                want[..=n],
+                "after {} epochs",
+                n + 1
+            );
+            let inline = matches!(c, Corruptions::Packed { .. });
+            assert_eq!(inline, n < Corruptions::INLINE, "epoch {n}");
+        }
+    }
 }
