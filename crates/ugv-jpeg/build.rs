@@ -27,9 +27,29 @@ fn main() {
             );
         }
         Err(e) => {
+            watch_pkg_config_dirs();
             println!("cargo:warning=libjpeg-turbo not found ({e}); the simulator's camera uses the slower pure-Rust JPEG encoder and build-dataset cannot decode JPEGs at reduced scale. Install libturbojpeg0-dev for both.");
             println!("cargo:rustc-env=UGV_JPEG_ENCODER=jpeg-encoder 0.6 (pure Rust)");
             println!("cargo:rustc-env=UGV_TURBOJPEG=");
+        }
+    }
+}
+
+/// Reruns this script when a `.pc` file appears in pkg-config's search path, so installing
+/// libturbojpeg0-dev after a first build takes effect on the next `cargo build` rather than
+/// only after `cargo clean`.
+fn watch_pkg_config_dirs() {
+    let builtin = std::process::Command::new("pkg-config")
+        .args(["--variable", "pc_path", "pkg-config"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let extra = std::env::var("PKG_CONFIG_PATH").unwrap_or_default();
+    for dir in builtin.split(':').chain(extra.split(':')) {
+        if !dir.is_empty() && std::path::Path::new(dir).is_dir() {
+            println!("cargo:rerun-if-changed={dir}");
         }
     }
 }
