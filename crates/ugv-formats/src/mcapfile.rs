@@ -1143,6 +1143,18 @@ fn decompress_whole(
     }
 }
 
+/// Touches one byte per page of a mapped chunk so a worker, not the visiting thread, takes
+/// its page faults. A chunk stored without a CRC (rosbags writes 0) is otherwise first
+/// touched by the visitor, and on a page-cache-resident file mapping its pages was most of
+/// a raw read's time, all on one core.
+fn prefault(data: &[u8]) {
+    let mut acc = 0u8;
+    for b in data.iter().step_by(4096) {
+        acc ^= *b;
+    }
+    std::hint::black_box(acc);
+}
+
 /// What a worker did to a chunk ahead of the visiting thread.
 enum Ahead {
     /// Decompressed bytes (CRC not yet checked).
@@ -1525,6 +1537,9 @@ impl LogReader for McapFile {
                             for c in sel.iter().skip(w).step_by(WORKERS) {
                                 let ahead = if c.header.compression.is_empty() {
                                     let crc = c.header.uncompressed_crc;
+                                    if crc == 0 {
+                                        prefault(&c.data);
+                                    }
                                     if c.data.len() as u64 == c.header.uncompressed_size
                                         && (crc == 0 || crc32(&c.data) == crc)
                                     {
