@@ -457,22 +457,21 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     // The plan lives through the whole write pass: drop the slack of its doublings, and
     // keep only the camera frames samples use.
     plan.shrink_to_fit();
-    for (di, ctx) in ctxs.iter_mut().enumerate() {
+    for ctx in ctxs.iter_mut() {
         // Labels are in the plan now; their signals are not needed again.
         ctx.steering = None;
         ctx.track = None;
-        let Some((_, idx)) = ctx.camera.as_mut() else {
+    }
+    // A drive's samples are contiguous in the plan (the write pass relies on it too).
+    for run in plan.chunk_by_mut(|a, b| a.drive == b.drive) {
+        let Some((_, idx)) = ctxs[run[0].di()].camera.as_mut() else {
             continue;
         };
-        let mut used: Vec<usize> = plan
-            .iter()
-            .filter(|p| p.di() == di)
-            .filter_map(|p| p.cam())
-            .collect();
+        let mut used: Vec<usize> = run.iter().filter_map(|p| p.cam()).collect();
         used.sort_unstable();
         used.dedup();
         idx.keep_only(&used);
-        for p in plan.iter_mut().filter(|p| p.di() == di) {
+        for p in run.iter_mut() {
             if let Some(c) = p.cam() {
                 p.cam = Some(used.binary_search(&c).expect("a used frame is kept") as u32);
             }
@@ -802,7 +801,7 @@ fn plan_drive(
                     drops.add("incomplete_scan");
                     continue;
                 }
-                let (cam, _skew_ns) = match &ctx.camera {
+                let cam = match &ctx.camera {
                     Some((_, idx)) => match choose(&idx.times, t, cfg.camera.policy) {
                         None => {
                             drops.add("no_camera");
@@ -814,10 +813,10 @@ fn plan_drive(
                                 drops.add("camera_skew");
                                 continue;
                             }
-                            (Some(i), Some(skew))
+                            Some(i)
                         }
                     },
-                    None => (None, None),
+                    None => None,
                 };
                 let Some((steering, class)) = label_sample(ctx, labels, t, drops) else {
                     continue;
@@ -1515,29 +1514,32 @@ fn write_index(
     // Which shard holds each sample: the plan is in write order, so walk each split's
     // shards (of the first format written; both formats cut at the same samples).
     let first_fmt = shards.first().map(|s| s.format);
-    let mut by_split: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    let mut by_split: BTreeMap<&str, Vec<(&str, usize)>> = BTreeMap::new();
     for s in shards.iter().filter(|s| Some(s.format) == first_fmt) {
         let stem = s.path.trim_end_matches(".tar").trim_end_matches(".parquet");
-        let list = by_split.entry(s.split.as_str()).or_default();
-        list.extend(std::iter::repeat_n(stem, s.samples));
+        by_split
+            .entry(s.split.as_str())
+            .or_default()
+            .push((stem, s.samples));
     }
-    let mut taken: BTreeMap<&str, usize> = BTreeMap::new();
+    // Per split: (shard, samples of it taken so far).
+    let mut cursor: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
     let mut shard_of = Vec::with_capacity(plan.len());
     for p in plan {
         let split = ctxs[p.di()].split.as_str();
-        let n = taken.entry(split).or_default();
-        shard_of.push(
-            by_split
-                .get(split)
-                .and_then(|l| l.get(*n))
-                .copied()
-                .ok_or_else(|| {
-                    BuildError::Config(format!(
-                        "internal: sample {} is in no {split} shard",
-                        p.key(ctxs)
-                    ))
-                })?,
-        );
+        let list = by_split.get(split).map_or(&[][..], |l| &l[..]);
+        let (si, n) = cursor.entry(split).or_default();
+        while list.get(*si).is_some_and(|&(_, len)| *n >= len) {
+            *si += 1;
+            *n = 0;
+        }
+        let Some(&(stem, _)) = list.get(*si) else {
+            return Err(BuildError::Config(format!(
+                "internal: sample {} is in no {split} shard",
+                p.key(ctxs)
+            )));
+        };
+        shard_of.push(stem);
         *n += 1;
     }
     let mut df = DataFrame::new(
