@@ -229,7 +229,7 @@ impl Drop for BlobWriter {
 pub struct BlobReader {
     path: PathBuf,
     file: std::fs::File,
-    index: Vec<(u64, u32, u32, u32)>,
+    index: Vec<Entry>,
     /// Chunk whose bytes `data` holds.
     cached: Option<u32>,
     /// The decompressed chunk; reused, so reading a drive does not allocate (and page-fault)
@@ -239,6 +239,184 @@ pub struct BlobReader {
     comp: Vec<u8>,
     /// One decompression context for the whole file.
     dctx: Option<zstd::bulk::Decompressor<'static>>,
+    /// The helper loading the next chunk, when reading front to back.
+    ahead: Option<ReadAhead>,
+}
+
+/// A chunk index entry: offset, stored size, raw size, codec.
+type Entry = (u64, u32, u32, u32);
+
+/// Loads chunk `n` (entry `e`) of `file` into `data`, decompressing through `comp`.
+fn load_chunk(
+    path: &Path,
+    file: &mut std::fs::File,
+    n: u32,
+    e: Entry,
+    data: &mut Vec<u8>,
+    comp: &mut Vec<u8>,
+    dctx: &mut Option<zstd::bulk::Decompressor<'static>>,
+) -> Result<(), BlobError> {
+    let (off, csize, rsize, codec) = e;
+    let io = |source| BlobError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let corrupt = |what: String| BlobError::Corrupt {
+        path: path.to_path_buf(),
+        what,
+    };
+    let target = if codec == CODEC_RAW {
+        &mut *data
+    } else {
+        &mut *comp
+    };
+    target.resize(csize as usize, 0);
+    file.seek(SeekFrom::Start(off)).map_err(io)?;
+    file.read_exact(target).map_err(io)?;
+    if codec != CODEC_RAW {
+        let dctx = match dctx {
+            Some(d) => d,
+            None => dctx.insert(zstd::bulk::Decompressor::new().map_err(io)?),
+        };
+        data.clear();
+        data.reserve(rsize as usize);
+        // Writes into the spare capacity: no zeroing, and never past `rsize`.
+        dctx.decompress_to_buffer(&comp[..], data)
+            .map_err(|e| corrupt(format!("chunk {n} does not decompress: {e}")))?;
+    }
+    if data.len() != rsize as usize {
+        return Err(corrupt(format!(
+            "chunk {n} decompressed to {} bytes, index says {rsize}",
+            data.len()
+        )));
+    }
+    Ok(())
+}
+
+/// Helper threads that load the chunks after the current one while the caller works on the
+/// current one: a front-to-back pass (the dataset plan's LiDAR scan) then decompresses on
+/// both cores. Chunk `n` is always loaded by helper `n % AHEAD`.
+struct ReadAhead {
+    helpers: Vec<Helper>,
+}
+
+/// Chunks loaded ahead of the one in use (one helper thread each).
+const AHEAD: usize = 2;
+
+/// One read-ahead thread, with its own file handle and decompression context.
+struct Helper {
+    /// Requests: chunk number and a buffer to reuse.
+    tx: Option<std::sync::mpsc::SyncSender<(u32, Vec<u8>)>>,
+    rx: std::sync::mpsc::Receiver<(u32, Result<Vec<u8>, BlobError>)>,
+    /// The chunk requested and not yet received.
+    pending: Option<u32>,
+    /// A buffer to hand to the next request.
+    spare: Vec<u8>,
+    worker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ReadAhead {
+    fn start(path: &Path, index: &[Entry]) -> Result<ReadAhead, BlobError> {
+        let helpers = (0..AHEAD)
+            .map(|_| Helper::start(path, index.to_vec()))
+            .collect::<Result<_, _>>()?;
+        Ok(ReadAhead { helpers })
+    }
+
+    /// The bytes of chunk `n` if they were loaded ahead (an unwanted chunk loaded ahead by
+    /// the same helper is dropped).
+    fn take(&mut self, n: u32) -> Option<Result<Vec<u8>, BlobError>> {
+        self.helpers[n as usize % AHEAD].take(n)
+    }
+
+    /// Hands back the buffer of a chunk no longer in use.
+    fn recycle(&mut self, n: u32, buf: Vec<u8>) {
+        self.helpers[n as usize % AHEAD].spare = buf;
+    }
+
+    /// Asks for the chunks after `n` (up to `chunks`) that no helper is loading yet.
+    fn request_after(&mut self, n: u32, chunks: usize) {
+        for next in (n as usize + 1..chunks).take(AHEAD) {
+            self.helpers[next % AHEAD].request(next as u32);
+        }
+    }
+}
+
+impl Helper {
+    fn start(path: &Path, index: Vec<Entry>) -> Result<Helper, BlobError> {
+        let io = |source| BlobError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let (tx, req) = std::sync::mpsc::sync_channel::<(u32, Vec<u8>)>(1);
+        let (done, rx) = std::sync::mpsc::sync_channel(1);
+        let path_buf = path.to_path_buf();
+        let worker = std::thread::Builder::new()
+            .name("blob-read-ahead".into())
+            .spawn(move || {
+                let (mut comp, mut dctx) = (Vec::new(), None);
+                for (n, mut data) in req {
+                    let r = load_chunk(
+                        &path_buf,
+                        &mut file,
+                        n,
+                        index[n as usize],
+                        &mut data,
+                        &mut comp,
+                        &mut dctx,
+                    );
+                    if done.send((n, r.map(|()| data))).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(io)?;
+        Ok(Helper {
+            tx: Some(tx),
+            rx,
+            pending: None,
+            spare: Vec::new(),
+            worker: Some(worker),
+        })
+    }
+
+    /// Asks for chunk `n` unless a request is outstanding.
+    fn request(&mut self, n: u32) {
+        if self.pending.is_some() {
+            return;
+        }
+        if let Some(tx) = &self.tx {
+            if tx.send((n, std::mem::take(&mut self.spare))).is_ok() {
+                self.pending = Some(n);
+            }
+        }
+    }
+
+    /// The outstanding chunk's bytes, if it is `n`; any other outstanding chunk is dropped.
+    fn take(&mut self, n: u32) -> Option<Result<Vec<u8>, BlobError>> {
+        let p = self.pending.take()?;
+        let (got, r) = self.rx.recv().ok()?;
+        debug_assert_eq!(got, p);
+        if p == n {
+            Some(r)
+        } else {
+            if let Ok(buf) = r {
+                self.spare = buf;
+            }
+            None
+        }
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        // Closing the request channel ends the helper's loop; its one reply has room.
+        self.tx = None;
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+    }
 }
 
 impl BlobReader {
@@ -302,7 +480,18 @@ impl BlobReader {
             data: Vec::new(),
             comp: Vec::new(),
             dctx: None,
+            ahead: None,
         })
+    }
+
+    /// Loads the next chunk on a helper thread whenever a chunk is loaded, for callers that
+    /// read the file front to back. The bytes returned are the same; random access still
+    /// works (an unwanted chunk read ahead is dropped).
+    pub fn read_ahead(&mut self) -> Result<(), BlobError> {
+        if self.ahead.is_none() && self.index.len() > 1 {
+            self.ahead = Some(ReadAhead::start(&self.path, &self.index)?);
+        }
+        Ok(())
     }
 
     /// Number of chunks.
@@ -323,44 +512,30 @@ impl BlobReader {
             return Err(bad());
         }
         if self.cached != Some(r.chunk) {
-            self.cached = None;
-            let io = |source| BlobError::Io {
-                path: self.path.clone(),
-                source,
-            };
-            let corrupt = |what: String| BlobError::Corrupt {
-                path: self.path.clone(),
-                what,
-            };
-            let target = if codec == CODEC_RAW {
-                &mut self.data
-            } else {
-                &mut self.comp
-            };
-            target.resize(csize as usize, 0);
-            self.file.seek(SeekFrom::Start(off)).map_err(io)?;
-            self.file.read_exact(target).map_err(io)?;
-            if codec != CODEC_RAW {
-                let dctx = match &mut self.dctx {
-                    Some(d) => d,
-                    None => self
-                        .dctx
-                        .insert(zstd::bulk::Decompressor::new().map_err(io)?),
-                };
-                self.data.clear();
-                self.data.reserve(rsize as usize);
-                // Writes into the spare capacity: no zeroing, and never past `rsize`.
-                dctx.decompress_to_buffer(&self.comp, &mut self.data)
-                    .map_err(|e| corrupt(format!("chunk {} does not decompress: {e}", r.chunk)))?;
-            }
-            if self.data.len() != rsize as usize {
-                return Err(corrupt(format!(
-                    "chunk {} decompressed to {} bytes, index says {rsize}",
+            let previous = self.cached.take();
+            let entry = (off, csize, rsize, codec);
+            match self.ahead.as_mut().and_then(|a| a.take(r.chunk)) {
+                Some(loaded) => {
+                    let old = std::mem::replace(&mut self.data, loaded?);
+                    if let (Some(a), Some(p)) = (self.ahead.as_mut(), previous) {
+                        // The helper that loaded the chunk before serves the one after next.
+                        a.recycle(p, old);
+                    }
+                }
+                None => load_chunk(
+                    &self.path,
+                    &mut self.file,
                     r.chunk,
-                    self.data.len()
-                )));
+                    entry,
+                    &mut self.data,
+                    &mut self.comp,
+                    &mut self.dctx,
+                )?,
             }
             self.cached = Some(r.chunk);
+            if let Some(a) = self.ahead.as_mut() {
+                a.request_after(r.chunk, self.index.len());
+            }
         }
         let data = &self.data;
         Ok(&data[r.offset as usize..(r.offset + r.len) as usize])
@@ -395,6 +570,68 @@ mod tests {
             len: 1,
         };
         assert!(r.get(bad).is_err());
+    }
+
+    #[test]
+    fn read_ahead_returns_the_same_bytes_in_any_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.ublob");
+        let mut w = BlobWriter::create(&p, 4096, 1).unwrap();
+        let payloads: Vec<Vec<u8>> = (0..300u32)
+            .map(|i| (0..(i * 53 % 1700)).map(|j| ((i * 7) ^ j) as u8).collect())
+            .collect();
+        let refs: Vec<BlobRef> = payloads.iter().map(|p| w.put(p).unwrap()).collect();
+        let (chunks, _, _) = w.finish().unwrap();
+        assert!(chunks > 20);
+        let mut r = BlobReader::open(&p).unwrap();
+        r.read_ahead().unwrap();
+        for (i, rf) in refs.iter().enumerate() {
+            assert_eq!(r.get(*rf).unwrap(), &payloads[i][..], "forward {i}");
+        }
+        // Out of order (chunks read ahead and never wanted are dropped), then forward again.
+        let order: Vec<usize> = (0..refs.len())
+            .rev()
+            .step_by(7)
+            .chain(0..refs.len())
+            .collect();
+        for i in order {
+            assert_eq!(r.get(refs[i]).unwrap(), &payloads[i][..], "mixed {i}");
+        }
+        drop(r); // joins the helpers
+    }
+
+    #[test]
+    fn a_damaged_chunk_read_ahead_fails_when_it_is_wanted() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.ublob");
+        let mut w = BlobWriter::create(&p, 4096, 1).unwrap();
+        // Compressible payloads: every chunk is a zstd frame.
+        let payloads: Vec<Vec<u8>> = (0..200u32).map(|i| vec![(i % 7) as u8; 900]).collect();
+        let refs: Vec<BlobRef> = payloads.iter().map(|p| w.put(p).unwrap()).collect();
+        w.finish().unwrap();
+        let clean = BlobReader::open(&p).unwrap();
+        let victim = 5u32;
+        let (off, csize, _, codec) = clean.index[victim as usize];
+        assert_eq!(codec, CODEC_ZSTD);
+        let mut bytes = std::fs::read(&p).unwrap();
+        for b in &mut bytes[off as usize..(off + csize as u64) as usize] {
+            *b ^= 0xA5;
+        }
+        std::fs::write(&p, &bytes).unwrap();
+        let mut r = BlobReader::open(&p).unwrap();
+        r.read_ahead().unwrap();
+        for (i, rf) in refs.iter().enumerate() {
+            match r.get(*rf) {
+                Ok(got) => {
+                    assert_ne!(rf.chunk, victim, "payload {i}");
+                    assert_eq!(got, &payloads[i][..]);
+                }
+                Err(e) => {
+                    assert_eq!(rf.chunk, victim, "payload {i}: {e}");
+                    assert!(e.to_string().contains("chunk 5"), "{e}");
+                }
+            }
+        }
     }
 
     #[test]

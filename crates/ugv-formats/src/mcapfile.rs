@@ -28,7 +28,7 @@ use crate::types::{
     Connection, Damage, DefinitionFormat, Encoding, Filter, Format, Message, ReadReport, Summary,
     TopicStats,
 };
-use crate::util::{le_u32, le_u64, map_file, Mapped};
+use crate::util::{le_u32, le_u64, map_file, prefault, Mapped};
 
 /// The 8-byte magic that starts and ends every MCAP file.
 const MAGIC: &[u8] = mcap::MAGIC;
@@ -36,6 +36,11 @@ const MAGIC: &[u8] = mcap::MAGIC;
 const RECORD_PREFIX: usize = 9;
 /// Footer record: prefix + summary_start (8) + summary_offset_start (8) + summary_crc (4).
 const FOOTER_RECORD_LEN: usize = RECORD_PREFIX + 20;
+/// Decompression buffers kept for reuse by the read-ahead workers: as many as can be in
+/// flight at once (two workers × (two queued + one blocked in send) + the one visited), so a
+/// steady read allocates none; fewer left a fresh ~1 MiB buffer, page faults and all, for
+/// some chunk every round.
+const POOLED_BUFFERS: usize = 8;
 /// Capacity reserved up front for a decompressed chunk; larger chunks grow the buffer as
 /// they really decompress, so a garbled `uncompressed_size` cannot allocate gigabytes.
 const MAX_RESERVE: u64 = 64 << 20;
@@ -53,6 +58,8 @@ pub struct McapFile {
     /// `summary()` when the index cannot supply exact per-topic figures.
     scan: Option<Scan>,
     header: Option<records::Header>,
+    /// See [`LogReader::set_prefault`].
+    prefault: bool,
 }
 
 enum Buf {
@@ -199,6 +206,7 @@ impl McapFile {
             index_problem,
             scan: None,
             header: None,
+            prefault: true,
         };
         file.header = read_header(&file.buf);
         let index_has_channels = file.index.as_ref().is_some_and(|ix| {
@@ -1143,23 +1151,77 @@ fn decompress_whole(
     }
 }
 
-/// Touches one byte per page of a mapped chunk so a worker, not the visiting thread, takes
-/// its page faults. A chunk stored without a CRC (rosbags writes 0) is otherwise first
-/// touched by the visitor, and on a page-cache-resident file mapping its pages was most of
-/// a raw read's time, all on one core.
-fn prefault(data: &[u8]) {
-    let mut acc = 0u8;
-    for b in data.iter().step_by(4096) {
-        acc ^= *b;
+/// A chunk framed at its indexed offset and what a worker did to it, or why no chunk record
+/// is there.
+type Ready<'b> = std::result::Result<(Selected<'b>, Ahead), String>;
+
+/// Frames and parses the chunk record a chunk index points at.
+fn locate_chunk<'b>(
+    buf: &'b [u8],
+    ci: &records::ChunkIndex,
+) -> std::result::Result<Selected<'b>, String> {
+    let start = usize::try_from(ci.chunk_start_offset).unwrap_or(usize::MAX);
+    let (body, end) = match frame_at(buf, start) {
+        Frame::Rec {
+            opcode: op::CHUNK,
+            body,
+            end,
+        } if (end - start) as u64 == ci.chunk_length => (body, end),
+        _ => {
+            return Err(format!(
+                "chunk index points at byte {} (length {}) but no such chunk record is there",
+                ci.chunk_start_offset, ci.chunk_length
+            ))
+        }
+    };
+    match parse_record(op::CHUNK, body) {
+        Ok(Record::Chunk { header, data }) => Ok(Selected {
+            header,
+            data,
+            start,
+            end,
+        }),
+        Ok(_) => unreachable!("parse_record(CHUNK) yields a chunk"),
+        Err(e) => Err(format!("bad chunk record: {e}")),
     }
-    std::hint::black_box(acc);
+}
+
+/// What a read-ahead worker does to a chunk before the visiting thread gets it: decompress
+/// it into a pooled buffer, or CRC-check a stored one in place, checking the CRC on bytes
+/// still in this core's cache.
+fn prepare_chunk(
+    c: &Selected<'_>,
+    prefault_stored: bool,
+    pool: &std::sync::Mutex<Vec<Vec<u8>>>,
+    zstd_ctx: &mut Option<zstd::bulk::Decompressor<'static>>,
+) -> Ahead {
+    let crc = c.header.uncompressed_crc;
+    let crc_ok = |b: &[u8]| crc == 0 || crc32(b) == crc;
+    if c.header.compression.is_empty() {
+        // rosbags writes stored chunks without a CRC: then there is nothing to check, but
+        // the pages still need mapping, better here than on the visiting thread.
+        if crc == 0 && prefault_stored {
+            prefault(&c.data);
+        }
+        return if c.data.len() as u64 == c.header.uncompressed_size && crc_ok(&c.data) {
+            Ahead::Verified
+        } else {
+            Ahead::Failed
+        };
+    }
+    let mut out = pool.lock().expect("pool lock").pop().unwrap_or_default();
+    if decompress_whole(&c.header, &c.data, zstd_ctx, &mut out) && crc_ok(&out) {
+        Ahead::Bytes(out)
+    } else {
+        Ahead::Failed
+    }
 }
 
 /// What a worker did to a chunk ahead of the visiting thread.
 enum Ahead {
-    /// Decompressed bytes (CRC not yet checked).
+    /// Decompressed bytes whose CRC matched (or that have none).
     Bytes(Vec<u8>),
-    /// A stored (uncompressed) chunk whose CRC matched, or that has none.
+    /// A stored (uncompressed) chunk whose CRC matched, or that has none, read in place.
     Verified,
     /// Neither: the visiting thread takes the recovering path, which reports the damage.
     Failed,
@@ -1373,6 +1435,10 @@ impl LogReader for McapFile {
         Ok(s)
     }
 
+    fn set_prefault(&mut self, on: bool) {
+        self.prefault = on;
+    }
+
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let want: Vec<bool> = self
             .connections
@@ -1417,66 +1483,35 @@ impl LogReader for McapFile {
                 .filter(|(_, &cid)| want[cid as usize])
                 .map(|(&ch, _)| ch)
                 .collect();
-            // Select the chunks to read (cheap: record framing only), then decompress them
-            // two at a time on worker threads while this thread visits them in file order.
-            let mut selected: Vec<Selected<'_>> = Vec::new();
-            for ci in chunks {
-                if !time_ok(ci.message_start_time, ci.message_end_time) {
-                    continue;
-                }
-                // Without message indexes the chunk's channels are unknown: read it.
-                if !ci.message_index_offsets.is_empty()
-                    && !wanted_chans
-                        .iter()
-                        .any(|c| ci.message_index_offsets.contains_key(c))
-                {
-                    continue;
-                }
-                let start = match usize::try_from(ci.chunk_start_offset) {
-                    Ok(s) => s,
-                    Err(_) => usize::MAX,
-                };
-                let (body, end) = match frame_at(buf, start) {
-                    Frame::Rec {
-                        opcode: op::CHUNK,
-                        body,
-                        end,
-                    } if (end - start) as u64 == ci.chunk_length => (body, end),
-                    _ => {
-                        report.damage.push(damage(
-                            path,
-                            ci.chunk_start_offset,
-                            format!(
-                                "chunk index points at byte {} (length {}) but no such chunk \
-                                 record is there",
-                                ci.chunk_start_offset, ci.chunk_length
-                            ),
-                        ));
-                        continue;
-                    }
-                };
-                match parse_record(op::CHUNK, body) {
-                    Ok(Record::Chunk { header, data }) => selected.push(Selected {
-                        header,
-                        data,
-                        start,
-                        end,
-                    }),
-                    Ok(_) => unreachable!("parse_record(CHUNK) yields a chunk"),
-                    Err(e) => {
-                        report.damage.push(damage(
-                            path,
-                            ci.chunk_start_offset,
-                            format!("bad chunk record: {e}"),
-                        ));
-                    }
-                }
-            }
+            // Select the chunks to read from the index alone, then frame and decompress (or
+            // CRC-check and prefault) them on worker threads while this thread visits them in
+            // file order. Framing them all up front touched every chunk's first page, and the
+            // kernel's fault-around kept ~64 KiB per chunk resident until it was visited.
+            let selected: Vec<&records::ChunkIndex> = chunks
+                .into_iter()
+                .filter(|ci| {
+                    time_ok(ci.message_start_time, ci.message_end_time)
+                        // Without message indexes the chunk's channels are unknown: read it.
+                        && (ci.message_index_offsets.is_empty()
+                            || wanted_chans
+                                .iter()
+                                .any(|c| ci.message_index_offsets.contains_key(c)))
+                })
+                .collect();
             let mut scratch = Vec::new();
             // Buffers of visited chunks go back to the workers: a fresh chunk-sized buffer
             // per chunk costs page faults and zeroing.
             let pool: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::new());
-            let mut visit_one = |c: &Selected<'_>, pre: Ahead| -> ControlFlow<()> {
+            let mut visit_one = |ci: &records::ChunkIndex, ready: Ready<'_>| -> ControlFlow<()> {
+                let (c, pre) = match ready {
+                    Ok(r) => r,
+                    Err(what) => {
+                        report
+                            .damage
+                            .push(damage(path, ci.chunk_start_offset, what));
+                        return ControlFlow::Continue(());
+                    }
+                };
                 let pos = ChunkPos {
                     chunk: c.start as u64,
                     data: (c.end - c.data.len()) as u64,
@@ -1489,9 +1524,9 @@ impl LogReader for McapFile {
                         let mut raw = c.header.clone();
                         raw.compression = String::new();
                         let r =
-                            decode_chunk(&mut scratch, &raw, &bytes, true, pos, true, &mut visit);
+                            decode_chunk(&mut scratch, &raw, &bytes, true, pos, false, &mut visit);
                         let mut p = pool.lock().expect("pool lock");
-                        if p.len() < 4 {
+                        if p.len() < POOLED_BUFFERS {
                             p.push(bytes);
                         }
                         r
@@ -1521,51 +1556,35 @@ impl LogReader for McapFile {
                 release(c.start, c.end);
                 r.flow
             };
-            // Workers decompress (or CRC-check stored) chunks two ahead while this thread
-            // visits them in file order.
+            // Workers prepare chunks two ahead each while this thread visits them in order.
             if selected.len() >= 4 {
                 std::thread::scope(|scope| {
                     const WORKERS: usize = 2;
                     let mut rxs = Vec::new();
                     for w in 0..WORKERS {
-                        let (tx, rx) = std::sync::mpsc::sync_channel::<Ahead>(2);
+                        let (tx, rx) = std::sync::mpsc::sync_channel::<Ready<'_>>(2);
                         rxs.push(rx);
                         let sel = &selected;
                         let pool = &pool;
+                        let pf = self.prefault;
                         scope.spawn(move || {
                             let mut zstd_ctx = None;
-                            for c in sel.iter().skip(w).step_by(WORKERS) {
-                                let ahead = if c.header.compression.is_empty() {
-                                    let crc = c.header.uncompressed_crc;
-                                    if crc == 0 {
-                                        prefault(&c.data);
-                                    }
-                                    if c.data.len() as u64 == c.header.uncompressed_size
-                                        && (crc == 0 || crc32(&c.data) == crc)
-                                    {
-                                        Ahead::Verified
-                                    } else {
-                                        Ahead::Failed
-                                    }
-                                } else {
-                                    let mut out =
-                                        pool.lock().expect("pool lock").pop().unwrap_or_default();
-                                    if decompress_whole(&c.header, &c.data, &mut zstd_ctx, &mut out)
-                                    {
-                                        Ahead::Bytes(out)
-                                    } else {
-                                        Ahead::Failed
-                                    }
-                                };
-                                if tx.send(ahead).is_err() {
+                            for ci in sel.iter().skip(w).step_by(WORKERS) {
+                                let ready = locate_chunk(buf, ci).map(|c| {
+                                    let ahead = prepare_chunk(&c, pf, pool, &mut zstd_ctx);
+                                    (c, ahead)
+                                });
+                                if tx.send(ready).is_err() {
                                     return;
                                 }
                             }
                         });
                     }
-                    for (i, c) in selected.iter().enumerate() {
-                        let pre = rxs[i % WORKERS].recv().unwrap_or(Ahead::Failed);
-                        if visit_one(c, pre).is_break() {
+                    for (i, ci) in selected.iter().enumerate() {
+                        let ready = rxs[i % WORKERS]
+                            .recv()
+                            .unwrap_or_else(|_| locate_chunk(buf, ci).map(|c| (c, Ahead::Failed)));
+                        if visit_one(ci, ready).is_break() {
                             break;
                         }
                     }
@@ -1573,8 +1592,9 @@ impl LogReader for McapFile {
                     drop(rxs);
                 });
             } else {
-                for c in &selected {
-                    if visit_one(c, Ahead::Failed).is_break() {
+                for ci in &selected {
+                    let ready = locate_chunk(buf, ci).map(|c| (c, Ahead::Failed));
+                    if visit_one(ci, ready).is_break() {
                         break;
                     }
                 }
@@ -1633,7 +1653,24 @@ mod tests {
     }
 
     fn read_bytes(bytes: Vec<u8>) -> (Vec<(u64, Vec<u8>)>, ReadReport) {
-        let mut f = McapFile::from_bytes("t.mcap", bytes).unwrap();
+        read_image(bytes, false)
+    }
+
+    /// Reads an MCAP image from memory or, with `via_file`, from a memory-mapped file on disk
+    /// (where the read-ahead workers prefault stored chunks and consumed pages are released).
+    fn read_image(bytes: Vec<u8>, via_file: bool) -> (Vec<(u64, Vec<u8>)>, ReadReport) {
+        static SEQ: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let tmp = std::env::temp_dir().join(format!(
+            "ugv-mcap-test-{}-{}.mcap",
+            std::process::id(),
+            SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        ));
+        let mut f = if via_file {
+            std::fs::write(&tmp, &bytes).unwrap();
+            McapFile::open(&tmp).unwrap()
+        } else {
+            McapFile::from_bytes("t.mcap", bytes).unwrap()
+        };
         let mut got = Vec::new();
         let report = f
             .read(&Filter::default(), &mut |m| {
@@ -1641,11 +1678,38 @@ mod tests {
                 ControlFlow::Continue(())
             })
             .unwrap();
+        drop(f);
+        let _ = std::fs::remove_file(&tmp);
         (got, report)
     }
 
     #[test]
     fn a_damaged_chunk_read_ahead_is_reported_and_the_others_kept() {
+        for via_file in [false, true] {
+            damaged_chunk_read_ahead(via_file);
+        }
+    }
+
+    #[test]
+    fn stored_chunks_without_crc_read_from_a_file_are_delivered_whole() {
+        // rosbags writes stored chunks with `uncompressed_crc = 0`: the workers have nothing
+        // to check and only prefault the mapped pages; every message must still arrive whole.
+        let clean = many_chunks(None);
+        let (want, _) = read_bytes(clean.clone());
+        let summary = mcap::Summary::read(&clean).unwrap().expect("summary");
+        let mut no_crc = clean.clone();
+        for ci in &summary.chunk_indexes {
+            // opcode, record length, start time, end time, uncompressed size: then the CRC.
+            let at = ci.chunk_start_offset as usize + 1 + 8 + 8 + 8 + 8;
+            no_crc[at..at + 4].copy_from_slice(&[0; 4]);
+        }
+        let (got, report) = read_image(no_crc, true);
+        assert!(report.damage.is_empty(), "{:?}", report.damage);
+        assert_eq!(got.len(), 40);
+        assert_eq!(got, want);
+    }
+
+    fn damaged_chunk_read_ahead(via_file: bool) {
         // The chunks are decompressed (or CRC-checked, when stored) on worker threads ahead of
         // the visit: damage found there must still be reported at the right chunk.
         for compression in [
@@ -1654,18 +1718,18 @@ mod tests {
             Some(mcap::Compression::Lz4),
         ] {
             let clean = many_chunks(compression);
-            let (all, report) = read_bytes(clean.clone());
-            assert_eq!(all.len(), 40, "{compression:?}");
+            let (all, report) = read_image(clean.clone(), via_file);
+            assert_eq!(all.len(), 40, "{via_file} {compression:?}");
             assert!(
                 report.damage.is_empty(),
-                "{compression:?}: {:?}",
+                "{via_file} {compression:?}: {:?}",
                 report.damage
             );
             let summary = mcap::Summary::read(&clean).unwrap().expect("summary");
             let chunks = &summary.chunk_indexes;
             assert!(
                 chunks.len() >= 8,
-                "{compression:?}: {} chunks",
+                "{via_file} {compression:?}: {} chunks",
                 chunks.len()
             );
             let victim = &chunks[3];
@@ -1673,25 +1737,25 @@ mod tests {
             // A byte near the chunk's end: message payload (stored) or compressed stream.
             let at = (victim.chunk_start_offset + victim.chunk_length - 20) as usize;
             bad[at] ^= 0x5A;
-            let (got, report) = read_bytes(bad);
+            let (got, report) = read_image(bad, via_file);
             assert_eq!(
                 report.damage.len(),
                 1,
-                "{compression:?}: {:?}",
+                "{via_file} {compression:?}: {:?}",
                 report.damage
             );
             let d = &report.damage[0];
             assert_eq!(
                 d.offset, victim.chunk_start_offset,
-                "{compression:?}: {d:?}"
+                "{via_file} {compression:?}: {d:?}"
             );
             // A bad CRC drops the whole chunk; a decompression failure keeps the records
             // before it. Either way the other chunks' messages are intact and in order.
             let (lo, hi) = (victim.message_start_time, victim.message_end_time);
             let outside: Vec<_> = all.iter().filter(|(t, _)| *t < lo || *t > hi).collect();
             let kept: Vec<_> = got.iter().filter(|(t, _)| *t < lo || *t > hi).collect();
-            assert_eq!(kept, outside, "{compression:?}");
-            assert!(got.len() < all.len(), "{compression:?}");
+            assert_eq!(kept, outside, "{via_file} {compression:?}");
+            assert!(got.len() < all.len(), "{via_file} {compression:?}");
             for (t, data) in &got {
                 assert_eq!(all.iter().find(|(u, _)| u == t).unwrap().1, *data);
             }

@@ -26,6 +26,11 @@ pub trait LogReader {
     /// Streams every message passing `filter` to `sink`. Damage after intact data is not an
     /// error: it is listed in the report, and everything before it was delivered.
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport>;
+    /// Whether read-ahead workers fault in the mapped pages of stored (uncompressed) chunks
+    /// before the visit (on by default). That puts a plain read on both cores; a caller that
+    /// keeps both busy itself (ingest hashes and compresses alongside) turns it off, since
+    /// there the moved faults only add TLB shootdowns. Decompression ahead is unaffected.
+    fn set_prefault(&mut self, _on: bool) {}
 }
 
 /// A message copied out of its reader: (connection, log time ns, bytes).

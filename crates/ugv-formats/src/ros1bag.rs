@@ -18,7 +18,7 @@ use crate::types::{
     Connection, Damage, DefinitionFormat, Encoding, Filter, Format, Message, ReadReport, Summary,
     TopicStats,
 };
-use crate::util::{le_u32, le_u64, map_file, Mapped};
+use crate::util::{le_u32, le_u64, map_file, prefault, Mapped};
 
 /// The 13 bytes every ROS1 bag v2.0 starts with.
 pub const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
@@ -44,6 +44,8 @@ pub struct Ros1Bag {
     scan_summary: Option<(Summary, Vec<Damage>)>,
     /// Why the index was not used, when it was not.
     index_problem: Option<Damage>,
+    /// See [`LogReader::set_prefault`].
+    prefault: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -290,6 +292,25 @@ fn decompress<'a>(
     })
 }
 
+/// A chunk made ready for visiting: where its record ends and its records' bytes, or `None`
+/// when no chunk record is at the indexed offset.
+type Ready<'a> = Option<(usize, Result<ChunkData<'a>>)>;
+
+/// Frames the chunk record at `pos` and makes it ready for visiting, on a read-ahead worker:
+/// decompressed, or (stored) with its mapped pages faulted in, so the visiting thread only
+/// walks its records.
+fn prepare_chunk<'a>(path: &Path, buf: &'a [u8], pos: u64, prefault_stored: bool) -> Ready<'a> {
+    let rec = match frame(buf, usize::try_from(pos).ok()?) {
+        Ok(Some(r)) if op_of(r.header) == Some(OP_CHUNK) => r,
+        _ => return None,
+    };
+    let d = decompress(path, pos, rec.header, rec.data, false).inspect(|d| match &d.bytes {
+        Cow::Borrowed(b) if prefault_stored => prefault(b),
+        _ => {}
+    });
+    Some((rec.end, d))
+}
+
 /// What a pass over records inside one chunk found.
 #[derive(Default)]
 struct InnerResult {
@@ -325,6 +346,7 @@ impl Ros1Bag {
             indexed: false,
             scan_summary: None,
             index_problem: None,
+            prefault: true,
         };
         match bag.load_index() {
             Ok(()) => bag.indexed = true,
@@ -731,6 +753,10 @@ impl LogReader for Ros1Bag {
         }
     }
 
+    fn set_prefault(&mut self, on: bool) {
+        self.prefault = on;
+    }
+
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let wanted: Vec<bool> = self
             .connections
@@ -763,43 +789,88 @@ impl LogReader for Ros1Bag {
         };
         let mut damage = Vec::new();
         if self.indexed {
-            let buf: &[u8] = &self.map;
+            let this = &*self;
+            let buf: &[u8] = &this.map;
+            // Select the chunks to read from the index alone, then frame and decompress (or
+            // prefault) them on worker threads, two ahead each, while this thread visits them
+            // in file order. Framing here would touch every chunk's first page up front, and
+            // the kernel's fault-around would keep ~64 KiB per chunk resident until visited.
+            let selected: Vec<u64> = this
+                .chunks
+                .iter()
+                .filter(|chunk| {
+                    filter.start_ns.is_none_or(|s| chunk.end_ns >= s)
+                        && filter.end_ns.is_none_or(|e| chunk.start_ns < e)
+                        && chunk
+                            .counts
+                            .iter()
+                            .any(|(c, _)| dense.get(c).is_some_and(|&i| wanted[i as usize]))
+                })
+                .map(|chunk| chunk.pos)
+                .collect();
+            let path = this.path();
+            let pf = this.prefault;
             // Everything before this offset has been consumed; the index records between
             // chunks are dropped along with the chunks.
             let mut released = 0usize;
-            for chunk in &self.chunks {
-                let overlaps = filter.start_ns.is_none_or(|s| chunk.end_ns >= s)
-                    && filter.end_ns.is_none_or(|e| chunk.start_ns < e);
-                let any = chunk
-                    .counts
-                    .iter()
-                    .any(|(c, _)| dense.get(c).is_some_and(|&i| wanted[i as usize]));
-                if !overlaps || !any {
-                    continue;
-                }
-                let pos = chunk.pos as usize;
-                let rec = match frame(buf, pos) {
-                    Ok(Some(r)) if op_of(r.header) == Some(OP_CHUNK) => r,
-                    _ => {
-                        damage.push(self.damage(
-                            chunk.pos,
-                            "index points at a missing or damaged chunk record",
-                        ));
-                        continue;
-                    }
+            let mut visit = |pos: u64, ready: Ready<'_>| -> Result<bool> {
+                let Some((end, data)) = ready else {
+                    damage.push(
+                        this.damage(pos, "index points at a missing or damaged chunk record"),
+                    );
+                    return Ok(false);
                 };
-                let data = decompress(self.path(), chunk.pos, rec.header, rec.data, false)?;
-                let inner = self.walk_chunk(&data.bytes, None, &mut deliver);
+                let data = data?;
+                let inner = this.walk_chunk(&data.bytes, None, &mut deliver);
                 if let Some(what) = data.damage.or(inner
                     .damage
                     .map(|(o, w)| format!("inside chunk at +{o}: {w}")))
                 {
-                    damage.push(self.damage(chunk.pos, what));
+                    damage.push(this.damage(pos, what));
                 }
-                self.map.release(released.min(pos), rec.end);
-                released = rec.end;
-                if stop.get() {
-                    break;
+                this.map.release(released.min(pos as usize), end);
+                released = end;
+                Ok(stop.get())
+            };
+            // Workers pay off when there is work to move: decompression, or faulting in the
+            // pages of stored chunks when the caller leaves a core free (a bag compresses all
+            // its chunks alike; the first one tells).
+            let stored = selected
+                .first()
+                .and_then(|&p| frame(buf, usize::try_from(p).ok()?).ok().flatten())
+                .is_some_and(|r| field(r.header, b"compression").unwrap_or(b"none") == b"none");
+            if selected.len() >= 4 && (pf || !stored) {
+                std::thread::scope(|scope| -> Result<()> {
+                    const WORKERS: usize = 2;
+                    let mut rxs = Vec::new();
+                    for w in 0..WORKERS {
+                        let (tx, rx) = std::sync::mpsc::sync_channel(2);
+                        rxs.push(rx);
+                        let sel = &selected;
+                        scope.spawn(move || {
+                            for &pos in sel.iter().skip(w).step_by(WORKERS) {
+                                if tx.send(prepare_chunk(path, buf, pos, pf)).is_err() {
+                                    return;
+                                }
+                            }
+                        });
+                    }
+                    for (i, &pos) in selected.iter().enumerate() {
+                        let ready = rxs[i % WORKERS]
+                            .recv()
+                            .unwrap_or_else(|_| prepare_chunk(path, buf, pos, pf));
+                        if visit(pos, ready)? {
+                            break;
+                        }
+                    }
+                    // Dropping the receivers (here or on an early return) stops the workers.
+                    Ok(())
+                })?;
+            } else {
+                for &pos in &selected {
+                    if visit(pos, prepare_chunk(path, buf, pos, pf))? {
+                        break;
+                    }
                 }
             }
         } else {
@@ -963,6 +1034,96 @@ mod tests {
             assert_eq!(in_memory.paths(), [PathBuf::from("mem.bag")]);
         }
         assert!(Ros1Bag::from_bytes(b"#ROSBAG V1.2\n".to_vec(), Path::new("x")).is_err());
+    }
+
+    /// The peer-written bags (Python rosbags, 13 chunks each: stored, lz4, bz2), so reads go
+    /// through the read-ahead workers.
+    fn peer_bags() -> Vec<(&'static str, Vec<u8>)> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written");
+        ["ros1.bag", "ros1-lz4.bag", "ros1-bz2.bag"]
+            .into_iter()
+            .map(|n| (n, std::fs::read(dir.join(n)).unwrap()))
+            .collect()
+    }
+
+    type Got = Vec<(u32, u64, Vec<u8>)>;
+
+    /// Reads a bag image from a file (mapped), with read-ahead prefaulting on or off, keeping
+    /// at most `limit` messages (the sink breaks after that many).
+    fn read_file(bytes: &[u8], prefault: bool, limit: usize) -> (Got, ReadReport, Ros1Bag) {
+        static SEQ: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let p = std::env::temp_dir().join(format!(
+            "ugv-ros1bag-ahead-{}-{}.bag",
+            std::process::id(),
+            SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        ));
+        std::fs::write(&p, bytes).unwrap();
+        let mut bag = Ros1Bag::open(&p).unwrap();
+        std::fs::remove_file(&p).ok();
+        bag.set_prefault(prefault);
+        let mut got = Vec::new();
+        let rep = bag
+            .read(&Filter::default(), &mut |m| {
+                got.push((m.connection, m.log_time_ns, m.data.into_owned()));
+                if got.len() >= limit {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .unwrap();
+        (got, rep, bag)
+    }
+
+    #[test]
+    fn read_ahead_delivers_what_a_sequential_read_does() {
+        for (name, bytes) in peer_bags() {
+            let (seq, rep, bag) = read_file(&bytes, false, usize::MAX);
+            assert!(
+                bag.indexed && bag.chunks.len() >= 4,
+                "{name}: {} chunks",
+                bag.chunks.len()
+            );
+            assert_eq!(seq.len(), 224, "{name}");
+            assert!(rep.damage.is_empty(), "{name}: {:?}", rep.damage);
+            let (ahead, rep, _) = read_file(&bytes, true, usize::MAX);
+            assert_eq!(ahead, seq, "{name}");
+            assert!(rep.damage.is_empty(), "{name}: {:?}", rep.damage);
+            // A sink that stops early stops the read (and its workers) there.
+            let (first, rep, _) = read_file(&bytes, true, 50);
+            assert_eq!(first, seq[..50], "{name}");
+            assert_eq!(rep.messages, 50, "{name}");
+        }
+    }
+
+    #[test]
+    fn a_damaged_chunk_read_ahead_is_reported_and_the_others_kept() {
+        for (name, clean) in peer_bags() {
+            for prefault in [true, false] {
+                let (all, _, bag) = read_file(&clean, prefault, usize::MAX);
+                let k = 3;
+                let victim = bag.chunks[k].pos;
+                let before: usize = bag.chunks[..k]
+                    .iter()
+                    .map(|c| c.counts.iter().map(|&(_, n)| n as usize).sum::<usize>())
+                    .sum();
+                let lost: usize = bag.chunks[k].counts.iter().map(|&(_, n)| n as usize).sum();
+                // Garble the start of the chunk's data: the compressed stream's magic, or
+                // (stored) the first inner record's header length.
+                let Ok(Some(rec)) = frame(&clean, victim as usize) else {
+                    panic!("{name}: no chunk record at {victim}")
+                };
+                let at = rec.end - rec.data.len();
+                let mut bad = clean.clone();
+                bad[at..at + 4].copy_from_slice(&[0xff; 4]);
+                let (got, rep, _) = read_file(&bad, prefault, usize::MAX);
+                assert_eq!(rep.damage.len(), 1, "{name} {prefault}: {:?}", rep.damage);
+                assert_eq!(rep.damage[0].offset, victim, "{name} {prefault}");
+                let mut want = all[..before].to_vec();
+                want.extend_from_slice(&all[before + lost..]);
+                assert_eq!(got, want, "{name} {prefault}");
+            }
+        }
     }
 
     /// A chunk record holding `inner` compressed with bz2 and declaring `size`.

@@ -998,6 +998,14 @@ impl LogReader for Rosbag2 {
         self.format
     }
 
+    fn set_prefault(&mut self, on: bool) {
+        for p in &mut self.parts {
+            if let Part::Mcap { file, .. } = p {
+                file.set_prefault(on);
+            }
+        }
+    }
+
     fn paths(&self) -> &[PathBuf] {
         &self.paths
     }

@@ -21,6 +21,17 @@ pub(crate) fn hex_prefix(b: &[u8], n: usize) -> String {
         .join(" ")
 }
 
+/// Touches one byte per page of a mapped range so the calling thread (a read-ahead worker),
+/// not the one that visits the bytes next, takes its page faults. On a page-cache-resident
+/// file, mapping the pages is most of a raw read's time.
+pub(crate) fn prefault(data: &[u8]) {
+    let mut acc = 0u8;
+    for b in data.iter().step_by(4096) {
+        acc ^= *b;
+    }
+    std::hint::black_box(acc);
+}
+
 /// Memory-maps a file read-only (an empty file maps to an empty slice).
 pub(crate) fn map_file(path: &std::path::Path) -> crate::Result<Mapped> {
     let f = std::fs::File::open(path).map_err(|e| crate::Error::io(path, e))?;

@@ -793,6 +793,9 @@ fn plan_drive(
             let stream =
                 &ctx.drive.manifest.streams[ctx.lidar.as_ref().expect("lidar stream picked")];
             let mut src = scans::ScanSource::new(&ctx.drive, stream, &cfg.lidar, false)?;
+            // The plan runs alone: give the packets' decompression the other core (1.5 s of
+            // one core on the 10-minute peer drive otherwise).
+            src.read_ahead()?;
             let mut seen = 0;
             while let Some(item) = src.next_scan()? {
                 seen += 1;

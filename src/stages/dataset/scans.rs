@@ -99,6 +99,12 @@ impl<'d> ScanSource<'d> {
         })
     }
 
+    /// Decompresses the next chunk of packets on a helper thread while this one assembles
+    /// the current: for a pass over the whole stream with the other core idle (the plan).
+    pub fn read_ahead(&mut self) -> Result<(), BuildError> {
+        Ok(self.blobs.read_ahead()?)
+    }
+
     /// Decodes only the points that can land in the range image's field of view (the rest
     /// are counted: scan metadata is unchanged). Call before the first scan.
     pub fn restrict_to_image(&mut self, cfg: &LidarConfig) {

@@ -105,6 +105,14 @@ struct Plan {
 }
 
 fn open_input(path: &Path, cfg: &IngestConfig) -> Result<Box<dyn LogReader>, IngestError> {
+    let mut r = open_reader(path, cfg)?;
+    // Both cores are busy already (the input hash, chunk compression): faulting stored
+    // chunks in on a third thread made the 1.17 GB bag's ingest 20 % slower.
+    r.set_prefault(false);
+    Ok(r)
+}
+
+fn open_reader(path: &Path, cfg: &IngestConfig) -> Result<Box<dyn LogReader>, IngestError> {
     match ugv_formats::detect(path)? {
         Format::Pcap | Format::Pcapng => Ok(Box::new(ugv_formats::pcap::PcapFile::open_with(
             path,
