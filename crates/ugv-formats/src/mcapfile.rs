@@ -28,7 +28,7 @@ use crate::types::{
     Connection, Damage, DefinitionFormat, Encoding, Filter, Format, Message, ReadReport, Summary,
     TopicStats,
 };
-use crate::util::{le_u32, le_u64, map_file, prefault, Mapped};
+use crate::util::{le_u32, le_u64, map_file, Fetch, Mapped};
 
 /// The 8-byte magic that starts and ends every MCAP file.
 const MAGIC: &[u8] = mcap::MAGIC;
@@ -1187,30 +1187,61 @@ fn locate_chunk<'b>(
 }
 
 /// What a read-ahead worker does to a chunk before the visiting thread gets it: decompress
-/// it into a pooled buffer, or CRC-check a stored one in place, checking the CRC on bytes
-/// still in this core's cache.
+/// it into a pooled buffer, or CRC-check a stored one (checking the CRC on bytes still in
+/// this core's cache). Bytes read through the mapping are faulted in here or, once `fetch`
+/// finds faults expensive, copied out with `pread` (stored chunks only with
+/// `prefault_stored`; compressed input into `comp`).
 fn prepare_chunk(
     c: &Selected<'_>,
+    map: &Buf,
+    fetch: &mut Fetch,
     prefault_stored: bool,
     pool: &std::sync::Mutex<Vec<Vec<u8>>>,
     zstd_ctx: &mut Option<zstd::bulk::Decompressor<'static>>,
+    comp: &mut Vec<u8>,
 ) -> Ahead {
     let crc = c.header.uncompressed_crc;
     let crc_ok = |b: &[u8]| crc == 0 || crc32(b) == crc;
+    let take = || pool.lock().expect("pool lock").pop().unwrap_or_default();
     if c.header.compression.is_empty() {
-        // rosbags writes stored chunks without a CRC: then there is nothing to check, but
-        // the pages still need mapping, better here than on the visiting thread.
-        if crc == 0 && prefault_stored {
-            prefault(&c.data);
+        if c.data.len() as u64 != c.header.uncompressed_size {
+            return Ahead::Failed;
         }
-        return if c.data.len() as u64 == c.header.uncompressed_size && crc_ok(&c.data) {
+        if let (true, Buf::Map(m)) = (prefault_stored, map) {
+            // The pages need mapping (or the bytes copying out) before the visit, better
+            // here than on the visiting thread; rosbags writes no CRC to check them with.
+            if fetch.copying() {
+                let mut out = take();
+                if m.copy_out(&c.data, &mut out) {
+                    return if crc_ok(&out) {
+                        Ahead::Bytes(out)
+                    } else {
+                        Ahead::Failed
+                    };
+                }
+            }
+            if crc == 0 {
+                fetch.fault_in(&c.data);
+            }
+        }
+        return if crc_ok(&c.data) {
             Ahead::Verified
         } else {
             Ahead::Failed
         };
     }
-    let mut out = pool.lock().expect("pool lock").pop().unwrap_or_default();
-    if decompress_whole(&c.header, &c.data, zstd_ctx, &mut out) && crc_ok(&out) {
+    // Compressed bytes are read through the mapping like stored ones, so the same choice
+    // applies: fault them in (probing the cost) or copy them into this worker's buffer.
+    let mut src: &[u8] = &c.data;
+    if let Buf::Map(m) = map {
+        if fetch.copying() && m.copy_out(&c.data, comp) {
+            src = comp;
+        } else {
+            fetch.fault_in(&c.data);
+        }
+    }
+    let mut out = take();
+    if decompress_whole(&c.header, src, zstd_ctx, &mut out) && crc_ok(&out) {
         Ahead::Bytes(out)
     } else {
         Ahead::Failed
@@ -1567,11 +1598,21 @@ impl LogReader for McapFile {
                         let sel = &selected;
                         let pool = &pool;
                         let pf = self.prefault;
+                        let map = &self.buf;
                         scope.spawn(move || {
-                            let mut zstd_ctx = None;
+                            let (mut zstd_ctx, mut fetch) = (None, Fetch::new());
+                            let mut comp = Vec::new();
                             for ci in sel.iter().skip(w).step_by(WORKERS) {
                                 let ready = locate_chunk(buf, ci).map(|c| {
-                                    let ahead = prepare_chunk(&c, pf, pool, &mut zstd_ctx);
+                                    let ahead = prepare_chunk(
+                                        &c,
+                                        map,
+                                        &mut fetch,
+                                        pf,
+                                        pool,
+                                        &mut zstd_ctx,
+                                        &mut comp,
+                                    );
                                     (c, ahead)
                                 });
                                 if tx.send(ready).is_err() {
@@ -1703,10 +1744,18 @@ mod tests {
             let at = ci.chunk_start_offset as usize + 1 + 8 + 8 + 8 + 8;
             no_crc[at..at + 4].copy_from_slice(&[0; 4]);
         }
-        let (got, report) = read_image(no_crc, true);
+        let (got, report) = read_image(no_crc.clone(), true);
         assert!(report.damage.is_empty(), "{:?}", report.damage);
         assert_eq!(got.len(), 40);
         assert_eq!(got, want);
+        // Workers that copy stored chunks out with pread (as after a probe of expensive
+        // faults) deliver the same messages, and still find a damaged CRC-checked chunk.
+        crate::util::FORCE_COPY.store(true, std::sync::atomic::Ordering::Relaxed);
+        let (copied, report) = read_image(no_crc, true);
+        assert!(report.damage.is_empty(), "{:?}", report.damage);
+        assert_eq!(copied, want);
+        damaged_chunk_read_ahead(true);
+        crate::util::FORCE_COPY.store(false, std::sync::atomic::Ordering::Relaxed);
     }
 
     fn damaged_chunk_read_ahead(via_file: bool) {

@@ -18,7 +18,7 @@ use crate::types::{
     Connection, Damage, DefinitionFormat, Encoding, Filter, Format, Message, ReadReport, Summary,
     TopicStats,
 };
-use crate::util::{le_u32, le_u64, map_file, prefault, Mapped};
+use crate::util::{le_u32, le_u64, map_file, Fetch, Mapped};
 
 /// The 13 bytes every ROS1 bag v2.0 starts with.
 pub const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
@@ -297,19 +297,40 @@ fn decompress<'a>(
 type Ready<'a> = Option<(usize, Result<ChunkData<'a>>)>;
 
 /// Frames the chunk record at `pos` and makes it ready for visiting, on a read-ahead worker:
-/// decompressed, or (stored) with its mapped pages faulted in, so the visiting thread only
-/// walks its records.
-fn prepare_chunk<'a>(path: &Path, buf: &'a [u8], pos: u64, prefault_stored: bool) -> Ready<'a> {
+/// decompressed, or (stored, when `fetch` is given) with its mapped pages faulted in or its
+/// bytes copied out into a pooled buffer, so the visiting thread only walks its records.
+fn prepare_chunk<'a>(
+    path: &Path,
+    map: &'a Mapped,
+    pos: u64,
+    fetch: Option<(&mut Fetch, &Pool)>,
+) -> Ready<'a> {
+    let buf: &[u8] = map;
     let rec = match frame(buf, usize::try_from(pos).ok()?) {
         Ok(Some(r)) if op_of(r.header) == Some(OP_CHUNK) => r,
         _ => return None,
     };
-    let d = decompress(path, pos, rec.header, rec.data, false).inspect(|d| match &d.bytes {
-        Cow::Borrowed(b) if prefault_stored => prefault(b),
-        _ => {}
+    let d = decompress(path, pos, rec.header, rec.data, false).map(|mut d| {
+        if let (Cow::Borrowed(b), Some((fetch, pool))) = (&d.bytes, fetch) {
+            if fetch.copying() {
+                let mut out = pool.lock().expect("pool lock").pop().unwrap_or_default();
+                if map.copy_out(b, &mut out) {
+                    d.bytes = Cow::Owned(out);
+                    return d;
+                }
+            }
+            fetch.fault_in(b);
+        }
+        d
     });
     Some((rec.end, d))
 }
+
+/// Buffers of visited chunks, for workers copying stored chunks out.
+type Pool = std::sync::Mutex<Vec<Vec<u8>>>;
+
+/// Buffers kept in the pool: as many as can be in flight (two workers × three, plus one).
+const POOLED_BUFFERS: usize = 8;
 
 /// What a pass over records inside one chunk found.
 #[derive(Default)]
@@ -810,6 +831,8 @@ impl LogReader for Ros1Bag {
                 .collect();
             let path = this.path();
             let pf = this.prefault;
+            let pool: Pool = std::sync::Mutex::new(Vec::new());
+            let map = &this.map;
             // Everything before this offset has been consumed; the index records between
             // chunks are dropped along with the chunks.
             let mut released = 0usize;
@@ -827,6 +850,12 @@ impl LogReader for Ros1Bag {
                     .map(|(o, w)| format!("inside chunk at +{o}: {w}")))
                 {
                     damage.push(this.damage(pos, what));
+                }
+                if let Cow::Owned(b) = data.bytes {
+                    let mut p = pool.lock().expect("pool lock");
+                    if p.len() < POOLED_BUFFERS {
+                        p.push(b);
+                    }
                 }
                 this.map.release(released.min(pos as usize), end);
                 released = end;
@@ -847,9 +876,12 @@ impl LogReader for Ros1Bag {
                         let (tx, rx) = std::sync::mpsc::sync_channel(2);
                         rxs.push(rx);
                         let sel = &selected;
+                        let pool = &pool;
                         scope.spawn(move || {
+                            let mut fetch = Fetch::new();
                             for &pos in sel.iter().skip(w).step_by(WORKERS) {
-                                if tx.send(prepare_chunk(path, buf, pos, pf)).is_err() {
+                                let f = pf.then_some((&mut fetch, pool));
+                                if tx.send(prepare_chunk(path, map, pos, f)).is_err() {
                                     return;
                                 }
                             }
@@ -858,7 +890,7 @@ impl LogReader for Ros1Bag {
                     for (i, &pos) in selected.iter().enumerate() {
                         let ready = rxs[i % WORKERS]
                             .recv()
-                            .unwrap_or_else(|_| prepare_chunk(path, buf, pos, pf));
+                            .unwrap_or_else(|_| prepare_chunk(path, map, pos, None));
                         if visit(pos, ready)? {
                             break;
                         }
@@ -868,7 +900,7 @@ impl LogReader for Ros1Bag {
                 })?;
             } else {
                 for &pos in &selected {
-                    if visit(pos, prepare_chunk(path, buf, pos, pf))? {
+                    if visit(pos, prepare_chunk(path, map, pos, None))? {
                         break;
                     }
                 }
@@ -1093,6 +1125,13 @@ mod tests {
             let (first, rep, _) = read_file(&bytes, true, 50);
             assert_eq!(first, seq[..50], "{name}");
             assert_eq!(rep.messages, 50, "{name}");
+            // Workers that copy stored chunks out with pread (as after a probe of expensive
+            // faults) deliver the same messages.
+            crate::util::FORCE_COPY.store(true, std::sync::atomic::Ordering::Relaxed);
+            let (copied, rep, _) = read_file(&bytes, true, usize::MAX);
+            crate::util::FORCE_COPY.store(false, std::sync::atomic::Ordering::Relaxed);
+            assert_eq!(copied, seq, "{name}");
+            assert!(rep.damage.is_empty(), "{name}: {:?}", rep.damage);
         }
     }
 
