@@ -851,7 +851,8 @@ impl LogReader for Ros1Bag {
                 {
                     damage.push(this.damage(pos, what));
                 }
-                if let Cow::Owned(b) = data.bytes {
+                // Only copying workers take buffers from the pool (and only with prefault on).
+                if let (true, Cow::Owned(b)) = (pf, data.bytes) {
                     let mut p = pool.lock().expect("pool lock");
                     if p.len() < POOLED_BUFFERS {
                         p.push(b);
