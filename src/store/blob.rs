@@ -239,8 +239,11 @@ pub struct BlobReader {
     comp: Vec<u8>,
     /// One decompression context for the whole file.
     dctx: Option<zstd::bulk::Decompressor<'static>>,
-    /// The helper loading the next chunk, when reading front to back.
+    /// The helpers loading the next chunks, when reading front to back.
     ahead: Option<ReadAhead>,
+    /// Chunks served from read-ahead (tests check the helpers are really used).
+    #[cfg(test)]
+    ahead_hits: u32,
 }
 
 /// A chunk index entry: offset, stored size, raw size, codec.
@@ -305,8 +308,8 @@ const AHEAD: usize = 2;
 
 /// One read-ahead thread, with its own file handle and decompression context.
 struct Helper {
-    /// Requests: chunk number and a buffer to reuse.
-    tx: Option<std::sync::mpsc::SyncSender<(u32, Vec<u8>)>>,
+    /// Requests: chunk number, its index entry and a buffer to reuse.
+    tx: Option<std::sync::mpsc::SyncSender<(u32, Entry, Vec<u8>)>>,
     rx: std::sync::mpsc::Receiver<(u32, Result<Vec<u8>, BlobError>)>,
     /// The chunk requested and not yet received.
     pending: Option<u32>,
@@ -316,9 +319,9 @@ struct Helper {
 }
 
 impl ReadAhead {
-    fn start(path: &Path, index: &[Entry]) -> Result<ReadAhead, BlobError> {
+    fn start(path: &Path) -> Result<ReadAhead, BlobError> {
         let helpers = (0..AHEAD)
-            .map(|_| Helper::start(path, index.to_vec()))
+            .map(|_| Helper::start(path))
             .collect::<Result<_, _>>()?;
         Ok(ReadAhead { helpers })
     }
@@ -334,37 +337,31 @@ impl ReadAhead {
         self.helpers[n as usize % AHEAD].spare = buf;
     }
 
-    /// Asks for the chunks after `n` (up to `chunks`) that no helper is loading yet.
-    fn request_after(&mut self, n: u32, chunks: usize) {
-        for next in (n as usize + 1..chunks).take(AHEAD) {
-            self.helpers[next % AHEAD].request(next as u32);
+    /// Asks for the chunks after `n` in `index` that no helper is loading yet.
+    fn request_after(&mut self, n: u32, index: &[Entry]) {
+        for next in (n as usize + 1..index.len()).take(AHEAD) {
+            self.helpers[next % AHEAD].request(next as u32, index[next]);
         }
     }
 }
 
 impl Helper {
-    fn start(path: &Path, index: Vec<Entry>) -> Result<Helper, BlobError> {
+    fn start(path: &Path) -> Result<Helper, BlobError> {
         let io = |source| BlobError::Io {
             path: path.to_path_buf(),
             source,
         };
         let mut file = std::fs::File::open(path).map_err(io)?;
-        let (tx, req) = std::sync::mpsc::sync_channel::<(u32, Vec<u8>)>(1);
+        let (tx, req) = std::sync::mpsc::sync_channel::<(u32, Entry, Vec<u8>)>(1);
         let (done, rx) = std::sync::mpsc::sync_channel(1);
         let path_buf = path.to_path_buf();
         let worker = std::thread::Builder::new()
             .name("blob-read-ahead".into())
             .spawn(move || {
                 let (mut comp, mut dctx) = (Vec::new(), None);
-                for (n, mut data) in req {
+                for (n, entry, mut data) in req {
                     let r = load_chunk(
-                        &path_buf,
-                        &mut file,
-                        n,
-                        index[n as usize],
-                        &mut data,
-                        &mut comp,
-                        &mut dctx,
+                        &path_buf, &mut file, n, entry, &mut data, &mut comp, &mut dctx,
                     );
                     if done.send((n, r.map(|()| data))).is_err() {
                         return;
@@ -381,13 +378,13 @@ impl Helper {
         })
     }
 
-    /// Asks for chunk `n` unless a request is outstanding.
-    fn request(&mut self, n: u32) {
+    /// Asks for chunk `n` (index entry `e`) unless a request is outstanding.
+    fn request(&mut self, n: u32, e: Entry) {
         if self.pending.is_some() {
             return;
         }
         if let Some(tx) = &self.tx {
-            if tx.send((n, std::mem::take(&mut self.spare))).is_ok() {
+            if tx.send((n, e, std::mem::take(&mut self.spare))).is_ok() {
                 self.pending = Some(n);
             }
         }
@@ -481,15 +478,17 @@ impl BlobReader {
             comp: Vec::new(),
             dctx: None,
             ahead: None,
+            #[cfg(test)]
+            ahead_hits: 0,
         })
     }
 
-    /// Loads the next chunk on a helper thread whenever a chunk is loaded, for callers that
-    /// read the file front to back. The bytes returned are the same; random access still
+    /// Loads the next two chunks on helper threads whenever a chunk is loaded, for
+    /// callers that read the file front to back. The bytes returned are the same; random access still
     /// works (an unwanted chunk read ahead is dropped).
     pub fn read_ahead(&mut self) -> Result<(), BlobError> {
         if self.ahead.is_none() && self.index.len() > 1 {
-            self.ahead = Some(ReadAhead::start(&self.path, &self.index)?);
+            self.ahead = Some(ReadAhead::start(&self.path)?);
         }
         Ok(())
     }
@@ -517,6 +516,10 @@ impl BlobReader {
             match self.ahead.as_mut().and_then(|a| a.take(r.chunk)) {
                 Some(loaded) => {
                     let old = std::mem::replace(&mut self.data, loaded?);
+                    #[cfg(test)]
+                    {
+                        self.ahead_hits += 1;
+                    }
                     if let (Some(a), Some(p)) = (self.ahead.as_mut(), previous) {
                         // The helper that loaded the chunk before serves the one after next.
                         a.recycle(p, old);
@@ -534,7 +537,7 @@ impl BlobReader {
             }
             self.cached = Some(r.chunk);
             if let Some(a) = self.ahead.as_mut() {
-                a.request_after(r.chunk, self.index.len());
+                a.request_after(r.chunk, &self.index);
             }
         }
         let data = &self.data;
@@ -588,6 +591,8 @@ mod tests {
         for (i, rf) in refs.iter().enumerate() {
             assert_eq!(r.get(*rf).unwrap(), &payloads[i][..], "forward {i}");
         }
+        // Every chunk after the first came from a helper.
+        assert_eq!(r.ahead_hits, chunks - 1);
         // Out of order (chunks read ahead and never wanted are dropped), then forward again.
         let order: Vec<usize> = (0..refs.len())
             .rev()
