@@ -108,16 +108,37 @@ fn detect_dir(dir: &Path) -> Result<Format> {
             };
         }
     }
-    for f in storage_files(dir)? {
-        match detect(&f) {
+    let files = storage_files(dir)?;
+    for f in &files {
+        match detect(f) {
             Ok(Format::Rosbag2Sqlite3) => return Ok(Format::Rosbag2Sqlite3),
             Ok(Format::Mcap | Format::Rosbag2Mcap) => return Ok(Format::Rosbag2Mcap),
             _ => {}
         }
     }
-    Err(Error::UnknownFormat {
+    let found = if files.is_empty() {
+        "it has no metadata.yaml and no .db3 or .mcap file".to_string()
+    } else {
+        let names: Vec<String> = files
+            .iter()
+            .take(3)
+            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        format!(
+            "it has no metadata.yaml, and none of its {} .db3/.mcap file(s) ({}{}) starts \
+             with the SQLite or MCAP magic bytes",
+            files.len(),
+            names.join(", "),
+            if files.len() > 3 { ", ..." } else { "" }
+        )
+    };
+    Err(Error::Metadata {
         path: dir.to_path_buf(),
-        magic: "directory without metadata.yaml, .db3 or .mcap files".into(),
+        detail: format!(
+            "directory is not a rosbag2 bag: {found}; expected a rosbag2 bag directory \
+             (metadata.yaml with its .db3/.mcap storage files, or split .db3/.mcap files), \
+             or pass a log file (ROS1 bag, MCAP, .db3, pcap/pcapng)"
+        ),
     })
 }
 
@@ -194,6 +215,36 @@ mod tests {
         let e = detect(&p).unwrap_err().to_string();
         std::fs::remove_file(&p).ok();
         assert!(e.contains("Git LFS pointer"), "{e}");
+    }
+
+    #[test]
+    fn regression_directory_error_says_not_a_rosbag2_bag() {
+        let d = std::env::temp_dir().join(format!("ugv-notabag-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("notes.txt"), "hello").unwrap();
+        let e = detect(&d).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}: directory is not a rosbag2 bag: it has no metadata.yaml and no .db3 or \
+                 .mcap file; expected a rosbag2 bag directory (metadata.yaml with its \
+                 .db3/.mcap storage files, or split .db3/.mcap files), or pass a log file \
+                 (ROS1 bag, MCAP, .db3, pcap/pcapng)",
+                d.display()
+            )
+        );
+        assert!(!e.contains("first bytes"), "{e}");
+        std::fs::write(d.join("x_0.db3"), b"not sqlite at all").unwrap();
+        let e = detect(&d).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "directory is not a rosbag2 bag: it has no metadata.yaml, and none of its 1 \
+                 .db3/.mcap file(s) (x_0.db3) starts with the SQLite or MCAP magic bytes"
+            ),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]

@@ -31,6 +31,14 @@ pub trait LogReader {
     /// keeps both busy itself (ingest hashes and compresses alongside) turns it off, since
     /// there the moved faults only add TLB shootdowns. Decompression ahead is unaffected.
     fn set_prefault(&mut self, _on: bool) {}
+    /// Things the user should know that lost no data: choices the reader made about an
+    /// ambiguous or inconsistent log (e.g. a rosbag2 topic with an empty
+    /// `serialization_format` read as CDR, or metadata.yaml disagreeing with the storage
+    /// file and which one was used). Known once the log is open; each names the file(s).
+    /// Unlike [`ReadReport::damage`] they do not make a read lossy. Empty by default.
+    fn warnings(&self) -> &[String] {
+        &[]
+    }
 }
 
 /// A message copied out of its reader: (connection, log time ns, bytes).

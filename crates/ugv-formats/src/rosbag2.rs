@@ -12,6 +12,16 @@
 //! split directories); within an sqlite3 file by row id (insertion order, which is receive
 //! order for the rosbag2 recorder, and lets a read resume past a corrupt page); within an
 //! MCAP file in file order (see [`crate::mcapfile`]).
+//!
+//! Compression: `compression_mode: FILE` (each storage file a `.zstd`) is decompressed to a
+//! private temporary file; `compression_mode: MESSAGE` (every message payload a zstd frame,
+//! as Foxy's recorder writes) is decompressed message by message while reading. A frame
+//! that does not decompress is damage: the message is skipped, the rest is read.
+//!
+//! Serialization format: an empty `serialization_format` (metadata.yaml or the topics table)
+//! is read as CDR, as rosbag2 does; when metadata.yaml and a storage file disagree, the
+//! storage file wins (it was written with the messages). Both are reported through
+//! [`LogReader::warnings`].
 
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
@@ -194,6 +204,10 @@ pub struct Rosbag2 {
     ros_distro: Option<String>,
     /// File-level compression seen (`zstd`) and how many files used it.
     compression: BTreeMap<String, u64>,
+    /// `compression_mode: MESSAGE`: every payload is a zstd frame.
+    message_zstd: bool,
+    /// Choices made while opening that lost nothing (see [`LogReader::warnings`]).
+    warnings: Vec<String>,
 }
 
 enum Part {
@@ -230,13 +244,25 @@ impl Drop for TempFile {
     }
 }
 
-/// A topic declared by one storage file, before merging.
+/// A topic declared by one storage file (or metadata.yaml), before merging.
 struct FileTopic {
     topic: String,
     msg_type: String,
     encoding: Encoding,
     definition: String,
     definition_format: DefinitionFormat,
+    /// The storage file's own word for the format (a sqlite3 `serialization_format`, or
+    /// the name of an MCAP channel's encoding) and where it says so; `None` for topics
+    /// from metadata.yaml.
+    declared: Option<Declared>,
+}
+
+/// What a storage file declares a topic's serialization format to be, and where.
+#[derive(Clone)]
+struct Declared {
+    format: String,
+    /// `the topics table of <file>` / `the MCAP channel in <file>`.
+    place: String,
 }
 
 /// Bag-wide connection table keyed by (topic, type), ids dense in first-seen order.
@@ -244,10 +270,32 @@ struct FileTopic {
 struct Merger {
     conns: Vec<Connection>,
     by_key: HashMap<(String, String), u32>,
+    /// Per connection id: the first storage declaration of its serialization format.
+    declared: Vec<Option<Declared>>,
+    /// Connection id -> the places where its `serialization_format` is empty.
+    empty_format: BTreeMap<u32, Vec<String>>,
 }
 
 impl Merger {
-    fn add(&mut self, t: FileTopic) -> u32 {
+    fn add(&mut self, mut t: FileTopic) -> u32 {
+        let declared = t.declared.take();
+        let id = self.add_conn(t);
+        if let Some(d) = declared {
+            if d.format.is_empty() {
+                self.empty_format
+                    .entry(id)
+                    .or_default()
+                    .push(d.place.clone());
+            }
+            let slot = &mut self.declared[id as usize];
+            if slot.is_none() {
+                *slot = Some(d);
+            }
+        }
+        id
+    }
+
+    fn add_conn(&mut self, t: FileTopic) -> u32 {
         let key = (t.topic.clone(), t.msg_type.clone());
         if let Some(&id) = self.by_key.get(&key) {
             let c = &mut self.conns[id as usize];
@@ -272,15 +320,52 @@ impl Merger {
             },
             md5sum: None,
         });
+        self.declared.push(None);
         self.by_key.insert(key, id);
         id
     }
 }
 
+/// The encoding a rosbag2 `serialization_format` names. Empty is CDR: rosbag2 treats an
+/// empty format as its default (`rmw_get_serialization_format()`, `cdr`), and real bags
+/// carry it (issue #16 reports it in nebula's test bags).
 fn encoding_of(serialization_format: &str) -> Encoding {
     match serialization_format {
-        "cdr" => Encoding::Cdr,
+        "cdr" | "" => Encoding::Cdr,
         _ => Encoding::Other,
+    }
+}
+
+/// A format as rosbag2 means it: empty is `cdr`.
+fn effective_format(serialization_format: &str) -> &str {
+    if serialization_format.is_empty() {
+        "cdr"
+    } else {
+        serialization_format
+    }
+}
+
+/// The name of an MCAP channel's encoding, to compare with a `serialization_format`.
+fn encoding_name(e: Encoding) -> &'static str {
+    match e {
+        Encoding::Cdr => "cdr",
+        Encoding::Ros1 => "ros1",
+        Encoding::Raw => "raw",
+        Encoding::Other => "(not cdr or ros1)",
+    }
+}
+
+/// `a`, `a and b`, `a, b and c`; more than `MAX` items end in `and N more`.
+fn join_places(places: &[String]) -> String {
+    const MAX: usize = 3;
+    let mut shown: Vec<String> = places.iter().take(MAX).cloned().collect();
+    if places.len() > MAX {
+        shown.push(format!("{} more", places.len() - MAX));
+    }
+    match shown.len() {
+        0 => String::new(),
+        1 => shown.remove(0),
+        n => format!("{} and {}", shown[..n - 1].join(", "), shown[n - 1]),
     }
 }
 
@@ -358,17 +443,20 @@ impl Rosbag2 {
         metadata: Option<BagMetadata>,
         files: Vec<PathBuf>,
     ) -> Result<Rosbag2> {
+        let mut message_zstd = false;
         if let Some(md) = &metadata {
-            let mode = md.compression_mode.to_ascii_uppercase();
-            if mode == "MESSAGE" {
-                return Err(Error::Metadata {
-                    path: origin.join("metadata.yaml"),
-                    detail: format!(
-                        "message-level compression (compression_mode: MESSAGE, format `{}`) is \
-                         not supported; convert the bag with `ros2 bag convert` first",
-                        md.compression_format
-                    ),
-                });
+            if md.compression_mode.eq_ignore_ascii_case("MESSAGE") {
+                if md.compression_format != "zstd" {
+                    return Err(Error::Metadata {
+                        path: origin.join("metadata.yaml"),
+                        detail: format!(
+                            "compression_mode: MESSAGE with compression_format `{}` is not \
+                             supported (expected zstd)",
+                            md.compression_format
+                        ),
+                    });
+                }
+                message_zstd = true;
             }
             if !md.compression_format.is_empty() && md.compression_format != "zstd" {
                 return Err(Error::Metadata {
@@ -461,18 +549,57 @@ impl Rosbag2 {
             parts.push(part);
         }
         // Topics only metadata.yaml knows (e.g. a bag whose files were lost) still show up,
-        // with no messages.
+        // with no messages. Where metadata.yaml and a storage file disagree on the format,
+        // the storage file's stays (it was written with the messages) and a warning says so.
+        let mut conflicts = Vec::new();
         if let Some(md) = &metadata {
+            let meta_path = origin.join("metadata.yaml");
             for t in &md.topics {
-                merger.add(FileTopic {
+                let id = merger.add(FileTopic {
                     topic: t.name.clone(),
                     msg_type: t.msg_type.clone(),
                     encoding: encoding_of(&t.serialization_format),
                     definition: String::new(),
                     definition_format: DefinitionFormat::None,
+                    declared: None,
                 });
+                if t.serialization_format.is_empty() {
+                    let e = merger.empty_format.entry(id).or_default();
+                    e.insert(0, meta_path.display().to_string());
+                }
+                if let Some(d) = &merger.declared[id as usize] {
+                    let (meta, file) = (
+                        effective_format(&t.serialization_format),
+                        effective_format(&d.format),
+                    );
+                    if meta != file {
+                        conflicts.push(format!(
+                            "topic `{}` ({}): {} says serialization_format `{}` but {} says \
+                             `{}`; used `{file}` from the storage file (it was written with \
+                             the messages)",
+                            t.name,
+                            t.msg_type,
+                            meta_path.display(),
+                            t.serialization_format,
+                            d.place,
+                            d.format,
+                        ));
+                    }
+                }
             }
         }
+        let mut warnings = Vec::new();
+        for (id, places) in &merger.empty_format {
+            let c = &merger.conns[*id as usize];
+            warnings.push(format!(
+                "topic `{}` ({}): serialization_format is empty in {}; read as CDR, as \
+                 rosbag2 does (empty means its default, `cdr`)",
+                c.topic,
+                c.msg_type,
+                join_places(places)
+            ));
+        }
+        warnings.extend(conflicts);
         Ok(Rosbag2 {
             format: storage.unwrap_or(Format::Rosbag2Sqlite3),
             paths: files,
@@ -481,6 +608,8 @@ impl Rosbag2 {
             metadata,
             ros_distro,
             compression,
+            message_zstd,
+            warnings,
         })
     }
 
@@ -582,6 +711,13 @@ fn mcap_part(file: McapFile, merger: &mut Merger) -> Part {
                 encoding: c.encoding,
                 definition: c.definition.clone(),
                 definition_format: c.definition_format,
+                declared: Some(Declared {
+                    format: encoding_name(c.encoding).to_string(),
+                    place: format!(
+                        "the MCAP channel in {}",
+                        crate::reader::first_path(file.paths()).display()
+                    ),
+                }),
             })
         })
         .collect();
@@ -746,12 +882,17 @@ fn open_sqlite_part(shown: &Path, real: &Path, merger: &mut Merger) -> Result<Sq
                 .get(&ty)
                 .cloned()
                 .unwrap_or((String::new(), DefinitionFormat::None));
+            let encoding = encoding_of(&ser);
             let cid = merger.add(FileTopic {
                 topic: name,
                 msg_type: ty,
-                encoding: encoding_of(&ser),
+                encoding,
                 definition,
                 definition_format,
+                declared: Some(Declared {
+                    format: ser,
+                    place: format!("the topics table of {}", shown.display()),
+                }),
             });
             topics.insert(id, cid);
         }
@@ -833,13 +974,31 @@ impl SqlitePart {
 
     /// Streams messages in row-id order. On an SQLite error the read resumes past the last
     /// good row, skipping ever larger id ranges until a read succeeds or ids run out: a bad
-    /// page loses the rows on it, not the rest of the file.
+    /// page loses the rows on it, not the rest of the file. With `unzstd` (compression_mode
+    /// MESSAGE) every payload is decompressed; one that does not decompress is skipped and
+    /// reported as damage.
     fn read(
         &self,
         conns: &[Connection],
         filter: &Filter,
         sink: &mut Sink<'_>,
         report: &mut ReadReport,
+        unzstd: Option<&mut MessageZstd>,
+    ) -> ControlFlow<()> {
+        let mut bad = BadFrames::default();
+        let flow = self.read_rows(conns, filter, sink, report, unzstd, &mut bad);
+        bad.report(&self.shown, report);
+        flow
+    }
+
+    fn read_rows(
+        &self,
+        conns: &[Connection],
+        filter: &Filter,
+        sink: &mut Sink<'_>,
+        report: &mut ReadReport,
+        mut unzstd: Option<&mut MessageZstd>,
+        bad: &mut BadFrames,
     ) -> ControlFlow<()> {
         if let Some(t) = &self.truncated {
             report.damage.push(sqlite_damage(&self.shown, t.clone()));
@@ -910,6 +1069,24 @@ impl SqlitePart {
                         rusqlite::types::ValueRef::Text(t) => t,
                         _ => &[],
                     };
+                    let data = match unzstd.as_deref_mut() {
+                        None => data,
+                        Some(z) => match z.decompress(data) {
+                            Ok(d) => d,
+                            Err(e) => {
+                                bad.note(
+                                    || {
+                                        format!(
+                                            "message id {id} (topic `{}`, log time {ts} ns)",
+                                            conns[cid as usize].topic
+                                        )
+                                    },
+                                    e,
+                                );
+                                continue;
+                            }
+                        },
+                    };
                     report.messages += 1;
                     let flow = sink(Message {
                         connection: cid,
@@ -963,6 +1140,101 @@ impl SqlitePart {
     }
 }
 
+/// Decompresses the per-message zstd frames of `compression_mode: MESSAGE` into one reused
+/// buffer (no allocation per message once it has grown).
+struct MessageZstd {
+    dec: zstd::bulk::Decompressor<'static>,
+    buf: Vec<u8>,
+}
+
+/// Largest content a single message frame may declare (CDR lengths are 32-bit).
+const MAX_MESSAGE_BYTES: u64 = u32::MAX as u64;
+
+impl MessageZstd {
+    fn new() -> std::io::Result<MessageZstd> {
+        Ok(MessageZstd {
+            dec: zstd::bulk::Decompressor::new()?,
+            buf: Vec::new(),
+        })
+    }
+
+    /// The decompressed payload, or what was wrong with the frame.
+    fn decompress(&mut self, frame: &[u8]) -> std::result::Result<&[u8], String> {
+        if !frame.starts_with(ZSTD_MAGIC) {
+            return Err(format!(
+                "expected a zstd frame (magic 28 b5 2f fd), found {}",
+                if frame.is_empty() {
+                    "an empty payload".to_string()
+                } else {
+                    crate::util::hex_prefix(frame, 8)
+                }
+            ));
+        }
+        self.buf.clear();
+        match zstd::zstd_safe::get_frame_content_size(frame) {
+            Ok(Some(n)) if n > MAX_MESSAGE_BYTES => {
+                return Err(format!(
+                    "zstd frame declares {n} bytes of content, more than a message can hold \
+                     ({MAX_MESSAGE_BYTES})"
+                ))
+            }
+            Ok(Some(n)) => {
+                self.buf
+                    .try_reserve(n as usize)
+                    .map_err(|e| format!("cannot allocate {n} bytes for the message: {e}"))?;
+                if self.dec.decompress_to_buffer(frame, &mut self.buf).is_ok() {
+                    return Ok(&self.buf);
+                }
+                // Concatenated frames or a wrong size field: the streaming decoder says
+                // which, or reads it anyway.
+                self.buf.clear();
+            }
+            Ok(None) | Err(_) => {}
+        }
+        zstd::stream::copy_decode(frame, &mut self.buf)
+            .map_err(|e| format!("zstd decompression failed: {e}"))?;
+        Ok(&self.buf)
+    }
+}
+
+/// Messages of one storage file whose zstd frame did not decompress: the first is named,
+/// the rest counted, in one damage entry.
+#[derive(Default)]
+struct BadFrames {
+    first: Option<(String, String)>,
+    count: u64,
+}
+
+impl BadFrames {
+    fn note(&mut self, record: impl FnOnce() -> String, err: String) {
+        self.count += 1;
+        if self.first.is_none() {
+            self.first = Some((record(), err));
+        }
+    }
+
+    fn report(&self, path: &Path, report: &mut ReadReport) {
+        if let Some((record, err)) = &self.first {
+            let more = if self.count > 1 {
+                format!(
+                    "; {} messages of this file were skipped for this reason",
+                    self.count
+                )
+            } else {
+                String::new()
+            };
+            report.damage.push(Damage {
+                path: path.to_path_buf(),
+                offset: 0,
+                what: format!(
+                    "{record}: payload does not decompress (the bag declares \
+                     compression_mode: MESSAGE, zstd): {err}; message skipped{more}"
+                ),
+            });
+        }
+    }
+}
+
 /// Compares file names so that `bag_2.db3` sorts before `bag_10.db3`.
 fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
     fn runs(s: &str) -> Vec<(bool, &str)> {
@@ -1012,6 +1284,10 @@ impl LogReader for Rosbag2 {
 
     fn connections(&self) -> &[Connection] {
         &self.connections
+    }
+
+    fn warnings(&self) -> &[String] {
+        &self.warnings
     }
 
     fn summary(&mut self) -> Result<Summary> {
@@ -1081,6 +1357,7 @@ impl LogReader for Rosbag2 {
                                 ControlFlow::Continue(())
                             },
                             &mut rep,
+                            None,
                         );
                         for (cid, st) in &per {
                             merge(&mut topics, *cid, st);
@@ -1088,6 +1365,11 @@ impl LogReader for Rosbag2 {
                     }
                 },
             }
+        }
+        if self.message_zstd {
+            // Each message is one zstd frame: count frames as other readers count chunks.
+            let n: u64 = topics.values().map(|t| t.count).sum();
+            *compression.entry("zstd".to_string()).or_insert(0) += n;
         }
         Ok(Summary {
             topics,
@@ -1099,24 +1381,59 @@ impl LogReader for Rosbag2 {
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let mut report = ReadReport::default();
         let conns = &self.connections;
+        let mut unzstd = if self.message_zstd {
+            Some(MessageZstd::new().map_err(|e| Error::Decompress {
+                path: crate::reader::first_path(&self.paths).to_path_buf(),
+                offset: 0,
+                compression: "zstd".into(),
+                detail: format!("cannot create a zstd decompressor: {e}"),
+            })?)
+        } else {
+            None
+        };
         for part in &mut self.parts {
             match part {
                 Part::Sqlite(p) => {
-                    if p.read(conns, filter, sink, &mut report).is_break() {
+                    if p.read(conns, filter, sink, &mut report, unzstd.as_mut())
+                        .is_break()
+                    {
                         break;
                     }
                 }
                 Part::Mcap { file, map } => {
                     let mut broke = false;
+                    let mut bad = BadFrames::default();
+                    let z = &mut unzstd;
                     let r = file.read(filter, &mut |m: Message<'_>| {
-                        let flow = sink(Message {
-                            connection: map[m.connection as usize],
-                            ..m
-                        });
+                        let connection = map[m.connection as usize];
+                        let flow = match z.as_mut() {
+                            None => sink(Message { connection, ..m }),
+                            Some(z) => match z.decompress(&m.data) {
+                                Ok(d) => sink(Message {
+                                    connection,
+                                    log_time_ns: m.log_time_ns,
+                                    data: Cow::Borrowed(d),
+                                }),
+                                Err(e) => {
+                                    bad.note(
+                                        || {
+                                            format!(
+                                                "message at log time {} ns (topic `{}`)",
+                                                m.log_time_ns, conns[connection as usize].topic
+                                            )
+                                        },
+                                        e,
+                                    );
+                                    return ControlFlow::Continue(());
+                                }
+                            },
+                        };
                         broke |= flow.is_break();
                         flow
                     })?;
-                    report.messages += r.messages;
+                    bad.report(crate::reader::first_path(file.paths()), &mut report);
+                    // Skipped frames were counted by the MCAP reader as delivered.
+                    report.messages += r.messages.saturating_sub(bad.count);
                     report.scanned |= r.scanned;
                     report.damage.extend(r.damage);
                     for (k, v) in r.skipped {
@@ -1431,11 +1748,35 @@ mod tests {
         assert_eq!(read_all(&mut bag).0.len(), 20);
         assert_eq!(bag.summary().unwrap().compression.get("zstd"), Some(&1));
         drop(bag);
+        // The same rows under `compression_mode: MESSAGE`: no payload is a zstd frame, so
+        // every message is skipped as damage, named once per file, and nothing is delivered.
         std::fs::write(z.join("metadata.yaml"), meta.replace("FILE", "MESSAGE")).unwrap();
-        let e = Rosbag2::open(&z)
-            .err()
-            .expect("message compression is refused");
-        assert!(e.to_string().contains("message-level compression"), "{e}");
+        let mut bag = Rosbag2::open(&z).unwrap();
+        let (got, rep) = read_all(&mut bag);
+        assert!(got.is_empty());
+        assert_eq!(rep.messages, 0);
+        assert_eq!(rep.damage.len(), 1, "{:?}", rep.damage);
+        let what = &rep.damage[0].what;
+        assert!(
+            what.starts_with(
+                "message id 1 (topic `/b`, log time 1010 ns): payload does not decompress"
+            ) && what.contains("expected a zstd frame (magic 28 b5 2f fd)")
+                && what.ends_with("20 messages of this file were skipped for this reason"),
+            "{what}"
+        );
+        assert!(rep.damage[0].path.ends_with("b_1.db3.zstd"));
+        drop(bag);
+        std::fs::write(
+            z.join("metadata.yaml"),
+            meta.replace("FILE", "MESSAGE")
+                .replace("format: zstd", "format: lz4"),
+        )
+        .unwrap();
+        let e = Rosbag2::open(&z).err().expect("lz4 is refused");
+        assert!(
+            e.to_string().contains("metadata.yaml: compression_mode: MESSAGE with compression_format `lz4` is not supported (expected zstd)"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&d);
         let _ = std::fs::remove_dir_all(&z);
     }

@@ -533,3 +533,336 @@ fn truncated_nav2_turtlebot_recovers() {
         "streaming zstd recovery should salvage messages of the cut chunk"
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// Issue #16: serialization formats and Foxy's per-message compression.
+
+/// A copy of the nebula VLP-16 bag with its serialization_format set to `in_metadata` in
+/// metadata.yaml and to `in_db3` in the db3's topics table.
+fn nebula_with_formats(tag: &str, in_metadata: &str, in_db3: &str) -> PathBuf {
+    let dir = tmpdir(tag);
+    copy_dir(
+        &fixtures().join("nebula_velodyne/vlp16/1673400471837873222"),
+        &dir,
+    );
+    let meta = dir.join("metadata.yaml");
+    let text = std::fs::read_to_string(&meta).unwrap();
+    assert_eq!(text.matches("serialization_format: cdr").count(), 1);
+    let text = text.replace(
+        "serialization_format: cdr",
+        &format!("serialization_format: \"{in_metadata}\""),
+    );
+    std::fs::write(&meta, text).unwrap();
+    let db = rusqlite::Connection::open(dir.join("1673400471837873222_0.db3")).unwrap();
+    let n = db
+        .execute("UPDATE topics SET serialization_format = ?1", [in_db3])
+        .unwrap();
+    assert_eq!(n, 1);
+    drop(db);
+    dir
+}
+
+fn nebula_original() -> Msgs {
+    let dir = fixtures().join("nebula_velodyne/vlp16/1673400471837873222");
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    assert!(bag.warnings().is_empty(), "{:?}", bag.warnings());
+    collect(&mut bag).0
+}
+
+#[test]
+fn regression_empty_serialization_format_is_cdr() {
+    let orig = nebula_original();
+    assert_eq!(orig.len(), 4);
+    let dir = nebula_with_formats("emptyfmt", "", "");
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    let c = bag.connections().to_vec();
+    assert_eq!(c.len(), 1);
+    assert_eq!(c[0].topic, "/velodyne_packets");
+    // Read as CDR, so ingest decodes it as a VelodyneScan instead of storing it raw.
+    assert_eq!(c[0].encoding, Encoding::Cdr);
+    assert_eq!(
+        bag.warnings(),
+        [format!(
+            "topic `/velodyne_packets` (velodyne_msgs/msg/VelodyneScan): serialization_format \
+             is empty in {} and the topics table of {}; read as CDR, as rosbag2 does (empty \
+             means its default, `cdr`)",
+            dir.join("metadata.yaml").display(),
+            dir.join("1673400471837873222_0.db3").display()
+        )]
+    );
+    let (msgs, rep) = collect(&mut bag);
+    assert!(rep.damage.is_empty(), "{:?}", rep.damage);
+    assert_eq!(rep.messages, 4);
+    assert_eq!(msgs, orig);
+    // The same through ugv_formats::open (what ingest and lidar use).
+    let mut r = ugv_formats::open(&dir).unwrap();
+    assert_eq!(r.connections()[0].encoding, Encoding::Cdr);
+    assert_eq!(r.warnings().len(), 1);
+    assert_eq!(collect(r.as_mut()).0, orig);
+    // Empty only in the db3 (and the bare db3, which has no metadata.yaml).
+    let mut b3 = Rosbag2::open_db3(&dir.join("1673400471837873222_0.db3")).unwrap();
+    assert_eq!(b3.connections()[0].encoding, Encoding::Cdr);
+    assert_eq!(b3.warnings().len(), 1);
+    assert!(
+        b3.warnings()[0].contains("serialization_format is empty in the topics table of "),
+        "{:?}",
+        b3.warnings()
+    );
+    assert_eq!(collect(&mut b3).0, orig);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn regression_metadata_disagreeing_with_db3_is_a_warning() {
+    let orig = nebula_original();
+    let dir = nebula_with_formats("wrongfmt", "wrong_format", "cdr");
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    let c = bag.connections().to_vec();
+    assert_eq!(c.len(), 1, "one topic, not a second one from metadata.yaml");
+    assert_eq!(c[0].encoding, Encoding::Cdr, "the db3's `cdr` is used");
+    assert_eq!(
+        bag.warnings(),
+        [format!(
+            "topic `/velodyne_packets` (velodyne_msgs/msg/VelodyneScan): {} says \
+             serialization_format `wrong_format` but the topics table of {} says `cdr`; used \
+             `cdr` from the storage file (it was written with the messages)",
+            dir.join("metadata.yaml").display(),
+            dir.join("1673400471837873222_0.db3").display()
+        )]
+    );
+    let (msgs, rep) = collect(&mut bag);
+    assert!(rep.damage.is_empty());
+    assert_eq!(msgs, orig);
+    assert_eq!(summary_counts(&mut bag), map(&[("/velodyne_packets", 4)]));
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // The other way round: the db3 names a format we do not decode; it is still the one
+    // used (stored raw downstream), and the warning says so.
+    let dir = nebula_with_formats("wrongfmt2", "cdr", "wrong_format");
+    let bag = Rosbag2::open(&dir).unwrap();
+    assert_eq!(bag.connections()[0].encoding, Encoding::Other);
+    assert_eq!(bag.warnings().len(), 1);
+    assert!(
+        bag.warnings()[0].contains(
+            "says serialization_format `cdr` but the topics table of \
+             "
+        ) && bag.warnings()[0].ends_with("says `wrong_format`; used `wrong_format` from the storage file (it was written with the messages)"),
+        "{:?}",
+        bag.warnings()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+const FOXY_T0: u64 = 1_600_000_000_000_000_000;
+
+/// The messages `fixtures/rosbag2/make_foxy_message_zstd.py` writes, built here on their
+/// own: std_msgs/msg/String "Hello World: N" and geometry_msgs/msg/Twist as CDR.
+fn foxy_expected() -> Msgs {
+    let mut v: Msgs = Vec::new();
+    for i in 0..7u64 {
+        let s = format!("Hello World: {}\0", i + 1);
+        let mut b = vec![0, 1, 0, 0];
+        b.extend((s.len() as u32).to_le_bytes());
+        b.extend(s.as_bytes());
+        v.push(("/chatter".into(), FOXY_T0 + i * 100_000_000, b));
+    }
+    for i in 0..5u64 {
+        let k = (i + 1) as f64;
+        let mut b = vec![0, 1, 0, 0];
+        for x in [0.1 * k, 0.0, 0.0, 0.0, 0.0, -0.25 * k] {
+            b.extend(f64::to_le_bytes(x));
+        }
+        v.push(("/cmd_vel".into(), FOXY_T0 + 50_000_000 + i * 130_000_000, b));
+    }
+    v.sort_by_key(|m| m.1);
+    v
+}
+
+fn foxy_bag() -> PathBuf {
+    fixtures().join("foxy_message_zstd")
+}
+
+#[test]
+fn regression_foxy_message_compression_is_read() {
+    let dir = foxy_bag();
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    assert_eq!(bag.format(), Format::Rosbag2Sqlite3);
+    let md = bag.metadata().unwrap().clone();
+    assert_eq!(md.version, 4);
+    assert_eq!(
+        (md.compression_format.as_str(), md.compression_mode.as_str()),
+        ("zstd", "MESSAGE")
+    );
+    assert_eq!(bag.paths().len(), 2);
+    assert!(bag.warnings().is_empty(), "{:?}", bag.warnings());
+    let mut conns: Vec<(String, String, Encoding)> = bag
+        .connections()
+        .iter()
+        .map(|c| (c.topic.clone(), c.msg_type.clone(), c.encoding))
+        .collect();
+    conns.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(
+        conns,
+        [
+            (
+                "/chatter".into(),
+                "std_msgs/msg/String".into(),
+                Encoding::Cdr
+            ),
+            (
+                "/cmd_vel".into(),
+                "geometry_msgs/msg/Twist".into(),
+                Encoding::Cdr
+            )
+        ]
+    );
+    let want = foxy_expected();
+    assert_eq!(want.len(), 12);
+    let s = bag.summary().unwrap();
+    assert_eq!(
+        s.compression.get("zstd"),
+        Some(&12),
+        "one zstd frame per message"
+    );
+    assert_eq!(
+        summary_counts(&mut bag),
+        map(&[("/chatter", 7), ("/cmd_vel", 5)])
+    );
+    let (msgs, rep) = collect(&mut bag);
+    assert!(rep.damage.is_empty(), "{:?}", rep.damage);
+    assert_eq!(rep.messages, 12);
+    assert_eq!(
+        msgs, want,
+        "payloads are the decompressed CDR bytes, in file order"
+    );
+    // A topic filter across both files (whose topics tables number the topics differently).
+    let mut got = Vec::new();
+    bag.read(
+        &Filter {
+            topics: Some(vec!["/cmd_vel".into()]),
+            ..Filter::default()
+        },
+        &mut |m: Message<'_>| {
+            got.push((m.log_time_ns, m.data.to_vec()));
+            ControlFlow::Continue(())
+        },
+    )
+    .unwrap();
+    let want_vel: Vec<(u64, Vec<u8>)> = want
+        .iter()
+        .filter(|m| m.0 == "/cmd_vel")
+        .map(|m| (m.1, m.2.clone()))
+        .collect();
+    assert_eq!(got, want_vel);
+}
+
+#[test]
+fn regression_foxy_message_compression_bad_frame_is_damage() {
+    let dir = tmpdir("foxybad");
+    copy_dir(&foxy_bag(), &dir);
+    let db = rusqlite::Connection::open(dir.join("foxy_message_zstd_1.db3")).unwrap();
+    // Row 2 of the second file (whose topics table numbers /cmd_vel 1) is the /cmd_vel
+    // message at +440 ms. Cut its frame in half.
+    let (topic, ts): (String, i64) = db
+        .query_row(
+            "SELECT topics.name, timestamp FROM messages JOIN topics ON topics.id = topic_id \
+             WHERE messages.id = 2",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!(
+        (topic.as_str(), ts),
+        ("/cmd_vel", 1_600_000_000_440_000_000)
+    );
+    db.execute(
+        "UPDATE messages SET data = substr(data, 1, length(data) / 2) WHERE id = 2",
+        [],
+    )
+    .unwrap();
+    drop(db);
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    let (msgs, rep) = collect(&mut bag);
+    let want: Msgs = foxy_expected()
+        .into_iter()
+        .filter(|m| m.1 != 1_600_000_000_440_000_000)
+        .collect();
+    assert_eq!(msgs, want, "only the broken message is lost");
+    assert_eq!(rep.messages, 11);
+    assert_eq!(rep.damage.len(), 1, "{:?}", rep.damage);
+    assert_eq!(rep.damage[0].path, dir.join("foxy_message_zstd_1.db3"));
+    let what = &rep.damage[0].what;
+    assert!(
+        what.starts_with(
+            "message id 2 (topic `/cmd_vel`, log time 1600000000440000000 ns): payload does \
+             not decompress (the bag declares compression_mode: MESSAGE, zstd): zstd \
+             decompression failed: "
+        ) && what.ends_with("; message skipped"),
+        "{what}"
+    );
+    assert!(rep.lossy());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// rosbags (if `UGVDATA_PYTHON` names a Python that has it) reads the same counts and
+/// payloads from the Foxy bag as we do.
+#[test]
+fn foxy_message_compression_matches_rosbags() {
+    let Some(py) = std::env::var_os("UGVDATA_PYTHON") else {
+        println!("SKIP: UGVDATA_PYTHON is not set; the rosbags cross-check is skipped");
+        return;
+    };
+    let script = r#"
+import sys
+from pathlib import Path
+from rosbags.rosbag2 import Reader
+with Reader(Path(sys.argv[1])) as r:
+    assert r.compression_mode == 'message', r.compression_mode
+    for c in sorted(r.connections, key=lambda c: c.topic):
+        print('count', c.topic, c.msgcount)
+    for c, t, d in r.messages():
+        print('msg', c.topic, t, bytes(d).hex())
+"#;
+    let out = std::process::Command::new(&py)
+        .args(["-c", script])
+        .arg(foxy_bag())
+        .output()
+        .unwrap();
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        if err.contains("No module named 'rosbags'") && std::env::var_os("CI").is_none() {
+            println!("SKIP: UGVDATA_PYTHON={py:?} has no rosbags");
+            return;
+        }
+        panic!("rosbags failed on the Foxy bag: {err}");
+    }
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut their_counts = BTreeMap::new();
+    let mut theirs: Msgs = Vec::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split(' ').collect();
+        match f[0] {
+            "count" => {
+                their_counts.insert(f[1].to_string(), f[2].parse::<u64>().unwrap());
+            }
+            "msg" => {
+                let hex = f[3];
+                let bytes = (0..hex.len())
+                    .step_by(2)
+                    .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+                    .collect();
+                theirs.push((f[1].to_string(), f[2].parse().unwrap(), bytes));
+            }
+            _ => panic!("unexpected line from the rosbags script: {line}"),
+        }
+    }
+    println!("rosbags read {their_counts:?}, {} messages", theirs.len());
+    let mut bag = Rosbag2::open(&foxy_bag()).unwrap();
+    assert_eq!(their_counts, map(&[("/chatter", 7), ("/cmd_vel", 5)]));
+    assert_eq!(summary_counts(&mut bag), their_counts);
+    let (ours, _) = collect(&mut bag);
+    assert_eq!(theirs.len(), 12);
+    // rosbags orders by timestamp within a file, we by row id; the generator inserts in
+    // time order, so the orders agree.
+    assert_eq!(ours, theirs);
+}
