@@ -1108,6 +1108,9 @@ struct Selected<'b> {
     data: Cow<'b, [u8]>,
     start: usize,
     end: usize,
+    /// Set when the chunk record's own framing was damaged and the chunk was read through
+    /// its chunk index instead: what was wrong (nothing lost by it).
+    repaired: Option<String>,
 }
 
 /// Decompresses a whole chunk in one call into `out` (cleared first), or false when it cannot
@@ -1155,7 +1158,11 @@ fn decompress_whole(
 /// is there.
 type Ready<'b> = std::result::Result<(Selected<'b>, Ahead), String>;
 
-/// Frames and parses the chunk record a chunk index points at.
+/// Frames and parses the chunk record a chunk index points at. When the record's opcode or
+/// length field is damaged, the chunk is read through the chunk index alone (as the `mcap`
+/// Python reader does: it skips the record prefix and trusts the chunk header), provided
+/// the chunk header found there agrees with the index on compression and both sizes, and
+/// exactly fills the indexed length; its records' CRC is then checked as usual.
 fn locate_chunk<'b>(
     buf: &'b [u8],
     ci: &records::ChunkIndex,
@@ -1167,12 +1174,7 @@ fn locate_chunk<'b>(
             body,
             end,
         } if (end - start) as u64 == ci.chunk_length => (body, end),
-        _ => {
-            return Err(format!(
-                "chunk index points at byte {} (length {}) but no such chunk record is there",
-                ci.chunk_start_offset, ci.chunk_length
-            ))
-        }
+        _ => return chunk_by_index(buf, ci, start),
     };
     match parse_record(op::CHUNK, body) {
         Ok(Record::Chunk { header, data }) => Ok(Selected {
@@ -1180,10 +1182,77 @@ fn locate_chunk<'b>(
             data,
             start,
             end,
+            repaired: None,
         }),
         Ok(_) => unreachable!("parse_record(CHUNK) yields a chunk"),
         Err(e) => Err(format!("bad chunk record: {e}")),
     }
+}
+
+/// The chunk an index entry describes, read from the indexed offset and length when the
+/// record prefix there does not frame it (see [`locate_chunk`]). Cold: damaged files only.
+fn chunk_by_index<'b>(
+    buf: &'b [u8],
+    ci: &records::ChunkIndex,
+    start: usize,
+) -> std::result::Result<Selected<'b>, String> {
+    let at = ci.chunk_start_offset;
+    let opcode = buf.get(start).copied();
+    let declared = start
+        .checked_add(1)
+        .and_then(|p| le_u64(buf, p))
+        .map_or_else(|| "nothing".to_string(), |l| format!("{l} bytes"));
+    let found = match opcode {
+        None => format!("the file ends at byte {}", buf.len()),
+        Some(o) => format!("a record with opcode {o:#04x} declaring {declared}"),
+    };
+    let expected = format!(
+        "expected the chunk record (opcode {:#04x}) the chunk index lists at byte {at}, \
+         declaring {} bytes",
+        op::CHUNK,
+        ci.chunk_length.saturating_sub(RECORD_PREFIX as u64)
+    );
+    let lost = || {
+        format!(
+            "{expected}, found {found}, and no chunk header there agrees with the index \
+             ({} compression, {} bytes compressed, {} uncompressed): the chunk was not read",
+            compression_name(&ci.compression),
+            ci.compressed_size,
+            ci.uncompressed_size
+        )
+    };
+    let end = usize::try_from(ci.chunk_length)
+        .ok()
+        .and_then(|n| start.checked_add(n))
+        .filter(|&e| e <= buf.len() && e >= start.saturating_add(RECORD_PREFIX))
+        .ok_or_else(|| {
+            format!(
+                "{expected}, found {found}; the indexed chunk would end past the end of the \
+                 file ({} bytes): the chunk was not read",
+                buf.len()
+            )
+        })?;
+    let body = &buf[start + RECORD_PREFIX..end];
+    let mut c = Cur::new(body);
+    let header = chunk_header(&mut c).map_err(|_| lost())?;
+    let agrees = header.compression == ci.compression
+        && header.compressed_size == ci.compressed_size
+        && header.uncompressed_size == ci.uncompressed_size
+        && (c.p as u64).checked_add(header.compressed_size) == Some(body.len() as u64);
+    if !agrees {
+        return Err(lost());
+    }
+    let data = c.take(header.compressed_size).map_err(|_| lost())?;
+    Ok(Selected {
+        header,
+        data: Cow::Borrowed(data),
+        start,
+        end,
+        repaired: Some(format!(
+            "{expected}, found {found} (a damaged record prefix); read the chunk through the \
+             chunk index instead, its header agreeing with the index"
+        )),
+    })
 }
 
 /// What a read-ahead worker does to a chunk before the visiting thread gets it: decompress
@@ -1548,6 +1617,7 @@ impl LogReader for McapFile {
                     data: (c.end - c.data.len()) as u64,
                     end: c.end as u64,
                 };
+
                 // A chunk decompressed or verified ahead is visited as stored bytes; anything
                 // the one-shot path could not decode goes through the recovering decoder.
                 let r = match pre {
@@ -1581,8 +1651,19 @@ impl LogReader for McapFile {
                         &mut visit,
                     ),
                 };
-                if let Some(e) = r.error {
-                    report.damage.push(damage(path, c.start as u64, e));
+                match (r.error, c.repaired) {
+                    (Some(e), None) => report.damage.push(damage(path, c.start as u64, e)),
+                    (Some(e), Some(how)) => {
+                        report
+                            .damage
+                            .push(damage(path, c.start as u64, format!("{how}; then {e}")))
+                    }
+                    (None, Some(how)) => report.repaired.push(damage(
+                        path,
+                        c.start as u64,
+                        format!("{how}; nothing was lost"),
+                    )),
+                    (None, None) => {}
                 }
                 release(c.start, c.end);
                 r.flow

@@ -129,6 +129,7 @@ impl PcapFile {
             scanned: true,
             damage: out.damage,
             skipped: out.skipped,
+            repaired: Vec::new(),
         };
         Ok(PcapFile {
             paths: vec![path.to_path_buf()],
@@ -221,6 +222,7 @@ impl LogReader for PcapFile {
             scanned: true,
             damage: out.damage,
             skipped: out.skipped,
+            repaired: Vec::new(),
         })
     }
 }
@@ -513,14 +515,21 @@ fn parse_pcap<'a>(b: &'a [u8], ctx: &mut Ctx<'_>, on: &mut OnPacket<'a, '_>) -> 
             Some((b.get(start..start.checked_add(n)?)?, start + n))
         });
         let Some((frame, next)) = frame else {
-            ctx.damaged(
-                off,
-                format!(
+            // More than the snap length cannot have been captured: a garbled header (the
+            // first record's, often), not a cut tail; say which.
+            let what = match o.u32(b, 16).filter(|&snap| snap > 0 && incl > snap) {
+                Some(snap) => format!(
+                    "pcap record header declares {incl} captured bytes, expected at most the \
+                     capture's snap length {snap} (a damaged record header; {avail} bytes \
+                     follow it)"
+                ),
+                None => format!(
                     "pcap record declares {incl} captured bytes but the file ends {} bytes \
                      early (truncated capture)",
                     u64::from(incl).saturating_sub(avail as u64)
                 ),
-            );
+            };
+            ctx.damaged(off, what);
             break;
         };
         let frac_ns = if kind.nanos {

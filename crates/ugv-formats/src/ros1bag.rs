@@ -681,20 +681,39 @@ impl Ros1Bag {
     }
 
     /// Per-connection first/last times from the index data records after each chunk.
+    ///
+    /// Cross-checked against the chunk records as it goes, on bytes this walk reads anyway:
+    /// each chunk info must point at a chunk record that frames within the file and is
+    /// followed by index data records holding the times of as many messages as the chunk
+    /// info counts. A chunk that fails contributes its chunk info's counts and time range
+    /// instead, and the summary is marked as not from the index (`from_index: false`), as
+    /// the MCAP reader does when its index disagrees, so `info` reads every chunk and
+    /// reports the damage rather than calling the bag clean on the index's word.
     fn indexed_summary(&self) -> Summary {
         let buf: &[u8] = &self.map;
         let mut topics: BTreeMap<u32, TopicStats> = (0..self.connections.len() as u32)
             .map(|i| (i, TopicStats::default()))
             .collect();
         let mut compression = BTreeMap::new();
+        let mut consistent = true;
+        // This chunk's figures from its index data records: (dense id, stats).
+        let mut found: Vec<(u32, TopicStats)> = Vec::new();
         for chunk in &self.chunks {
-            let Ok(Some(rec)) = frame(buf, chunk.pos as usize) else {
-                continue;
+            let promised: u64 = chunk.counts.iter().map(|&(_, n)| u64::from(n)).sum();
+            let rec = match frame(buf, chunk.pos as usize) {
+                Ok(Some(r)) if op_of(r.header) == Some(OP_CHUNK) => r,
+                _ => {
+                    consistent = false;
+                    self.add_promised(&mut topics, chunk);
+                    continue;
+                }
             };
             let comp = text(field(rec.header, b"compression").unwrap_or(b"none"));
             *compression.entry(comp).or_default() += 1;
             let mut p = rec.end;
             let mut seen = 0;
+            found.clear();
+            let mut times = 0u64;
             while seen < chunk.counts.len() {
                 let Ok(Some(ix)) = frame(buf, p) else { break };
                 if op_of(ix.header) != Some(OP_INDEX_DATA) {
@@ -711,7 +730,8 @@ impl Ros1Bag {
                 let Some(&id) = self.dense.get(&bag_conn) else {
                     continue;
                 };
-                let s = topics.get_mut(&id).unwrap();
+                found.push((id, TopicStats::default()));
+                let s = &mut found.last_mut().expect("just pushed").1;
                 for i in 0..n as usize {
                     let Some(t) = time_at(ix.data, i * 12) else {
                         break;
@@ -724,6 +744,17 @@ impl Ros1Bag {
                     s.first_ns = s.first_ns.min(t);
                     s.last_ns = s.last_ns.max(t);
                 }
+                times += s.count;
+            }
+            if times == promised {
+                for (id, f) in &found {
+                    merge_stats(topics.get_mut(id).expect("dense id"), f);
+                }
+            } else {
+                // The chunk record's lengths do not lead to the index data records the
+                // chunk info promises: its header or data length is damaged.
+                consistent = false;
+                self.add_promised(&mut topics, chunk);
             }
             // The index records sit after every chunk: drop the pages this walk touched as
             // it goes, or a long bag would map a window per chunk.
@@ -732,9 +763,80 @@ impl Ros1Bag {
         Summary {
             topics,
             compression,
-            from_index: true,
+            from_index: consistent,
         }
     }
+
+    /// Adds what a chunk info promises (counts, the chunk's time range) to `topics`.
+    fn add_promised(&self, topics: &mut BTreeMap<u32, TopicStats>, chunk: &ChunkInfo) {
+        let end = if chunk.end_ns == u64::MAX {
+            chunk.start_ns
+        } else {
+            chunk.end_ns
+        };
+        for &(bag_conn, n) in &chunk.counts {
+            let (Some(id), true) = (self.dense.get(&bag_conn), n > 0) else {
+                continue;
+            };
+            if let Some(s) = topics.get_mut(id) {
+                let promised = TopicStats {
+                    count: u64::from(n),
+                    first_ns: chunk.start_ns,
+                    last_ns: end,
+                };
+                merge_stats(s, &promised);
+            }
+        }
+    }
+
+    /// Why no chunk record could be framed at `pos`, where the index lists one: what the
+    /// record's length fields declare against what the file holds, and what the index says
+    /// the chunk held (those messages are lost).
+    fn missing_chunk(&self, pos: u64) -> String {
+        let buf: &[u8] = &self.map;
+        let lost: u64 = self
+            .chunks
+            .iter()
+            .filter(|c| c.pos == pos)
+            .flat_map(|c| c.counts.iter())
+            .map(|&(_, n)| u64::from(n))
+            .sum();
+        let found = match usize::try_from(pos).map(|p| frame(buf, p)) {
+            Ok(Ok(Some(r))) => match op_of(r.header) {
+                Some(op) => format!("a record with op 0x{op:02x}"),
+                None => "a record without an op field".into(),
+            },
+            Ok(Ok(None)) => "the end of the file".into(),
+            Ok(Err(Frame::Truncated {
+                what,
+                declared,
+                available,
+            })) => format!(
+                "a record whose {what} declares {declared} bytes but only {available} remain \
+                 in the file (a damaged length field)"
+            ),
+            Err(_) => "an offset beyond this platform's address space".into(),
+        };
+        format!(
+            "expected the chunk record (op 0x05) the index lists here, found {found}; \
+             the {lost} messages the index lists in this chunk were not read"
+        )
+    }
+}
+
+/// Folds `add` into `s` (counts add up, times widen).
+fn merge_stats(s: &mut TopicStats, add: &TopicStats) {
+    if add.count == 0 {
+        return;
+    }
+    if s.count == 0 {
+        s.first_ns = add.first_ns;
+        s.last_ns = add.last_ns;
+    } else {
+        s.first_ns = s.first_ns.min(add.first_ns);
+        s.last_ns = s.last_ns.max(add.last_ns);
+    }
+    s.count += add.count;
 }
 
 /// Frames a chunk record whose data runs past the end of the buffer, keeping what is there.
@@ -838,9 +940,7 @@ impl LogReader for Ros1Bag {
             let mut released = 0usize;
             let mut visit = |pos: u64, ready: Ready<'_>| -> Result<bool> {
                 let Some((end, data)) = ready else {
-                    damage.push(
-                        this.damage(pos, "index points at a missing or damaged chunk record"),
-                    );
+                    damage.push(this.damage(pos, this.missing_chunk(pos)));
                     return Ok(false);
                 };
                 let data = data?;

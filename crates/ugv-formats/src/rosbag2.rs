@@ -1436,6 +1436,7 @@ impl LogReader for Rosbag2 {
                     report.messages += r.messages.saturating_sub(bad.count);
                     report.scanned |= r.scanned;
                     report.damage.extend(r.damage);
+                    report.repaired.extend(r.repaired);
                     for (k, v) in r.skipped {
                         *report.skipped.entry(k).or_insert(0) += v;
                     }

@@ -167,6 +167,11 @@ pub struct ReadReport {
     pub damage: Vec<Damage>,
     /// Records skipped on purpose, by reason (e.g. `arp`, `udp-port-53`), with counts.
     pub skipped: BTreeMap<String, u64>,
+    /// Damage read around without losing data (e.g. an MCAP chunk record whose length
+    /// field is garbled, read through the summary's chunk index instead): reported, but
+    /// not [`lossy`](ReadReport::lossy).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub repaired: Vec<Damage>,
 }
 
 impl ReadReport {

@@ -383,3 +383,131 @@ fn indexed_and_summary_paths_are_used_where_the_file_allows() {
         .unwrap();
     assert!(rep.scanned);
 }
+
+type Got = Vec<(u32, u64, Vec<u8>)>;
+
+fn read_image(name: &str, bytes: Vec<u8>) -> (Got, ugv_formats::ReadReport) {
+    let mut f = McapFile::from_bytes(name, bytes).unwrap();
+    assert!(f.is_indexed(), "{name}: the summary is intact");
+    ugv_formats::reader::read_all(&mut f).unwrap()
+}
+
+/// Messages the `mcap` Python reader (indexed, seeking) gets from `bytes`, when
+/// `UGVDATA_PYTHON` names a Python with `mcap`.
+fn python_mcap_count(bytes: &[u8], tag: &str) -> Option<u64> {
+    let py = std::env::var_os("UGVDATA_PYTHON")?;
+    let p = std::env::temp_dir().join(format!("ugv-mcap-{tag}-{}.mcap", std::process::id()));
+    std::fs::write(&p, bytes).unwrap();
+    let out = std::process::Command::new(py)
+        .args([
+            "-c",
+            "import sys\nfrom mcap.reader import make_reader\n\
+             r = make_reader(open(sys.argv[1], 'rb'))\n\
+             print(sum(1 for _ in r.iter_messages()))",
+        ])
+        .arg(&p)
+        .output()
+        .expect("UGVDATA_PYTHON runs");
+    std::fs::remove_file(&p).ok();
+    assert!(
+        out.status.success(),
+        "python mcap: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(String::from_utf8_lossy(&out.stdout).trim().parse().unwrap())
+}
+
+/// Issue #16 item 6: an MCAP whose chunk record length is garbled but whose summary (chunk
+/// indexes) is intact recovered 0 of that chunk's messages (all of them, for a file of one
+/// chunk), where the `mcap` Python reader recovers all: it reads each chunk from the chunk
+/// index's offset and trusts the chunk header. Now the chunk is read through its index
+/// entry, the damaged record is reported as recovered, and the read is not lossy; only a
+/// chunk whose header disagrees with the index too is lost, and named.
+#[test]
+fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
+    let cases = [
+        (
+            conformance_dir().join("TenMessages/TenMessages-ch-chx-mx-rch-rsh-st-sum.mcap"),
+            0,
+        ),
+        // 13 zstd chunks: read-ahead workers locate the chunks.
+        (
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written/ros2.mcap"),
+            3,
+        ),
+        // 12 lz4 chunks.
+        (
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written/ros1.mcap"),
+            0,
+        ),
+    ];
+    for (src, k) in cases {
+        let name = src.file_name().unwrap().to_str().unwrap().to_string();
+        let clean = std::fs::read(&src).unwrap();
+        let (want, rep) = read_image(&name, clean.clone());
+        assert!(rep.damage.is_empty() && rep.repaired.is_empty(), "{name}");
+        let summary = mcap::Summary::read(&clean).unwrap().expect("summary");
+        let mut chunks = summary.chunk_indexes.clone();
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        let ci = &chunks[k];
+        let at = ci.chunk_start_offset as usize;
+        let body_len = ci.chunk_length - 9;
+        for garbled in [0x7FFF_FFFFu64, 3, body_len + 1] {
+            let mut bad = clean.clone();
+            bad[at + 1..at + 9].copy_from_slice(&garbled.to_le_bytes());
+            let (got, rep) = read_image("damaged.mcap", bad.clone());
+            assert_eq!(got.len(), want.len(), "{name} length {garbled}");
+            assert_eq!(got, want, "{name} length {garbled}: every message, intact");
+            assert!(
+                rep.damage.is_empty(),
+                "{name} length {garbled}: nothing was lost: {:?}",
+                rep.damage
+            );
+            assert!(!rep.lossy());
+            assert_eq!(rep.repaired.len(), 1, "{name} length {garbled}");
+            let d = &rep.repaired[0];
+            assert_eq!(d.path, PathBuf::from("damaged.mcap"));
+            assert_eq!(d.offset, at as u64);
+            assert!(
+                d.what.contains(&format!(
+                    "expected the chunk record (opcode 0x06) the chunk index lists at byte \
+                     {at}, declaring {body_len} bytes, found a record with opcode 0x06 \
+                     declaring {garbled} bytes"
+                )) && d.what.contains("read the chunk through the chunk index")
+                    && d.what.contains("nothing was lost"),
+                "{name}: {}",
+                d.what
+            );
+            if let Some(n) = python_mcap_count(&bad, "garbled") {
+                assert_eq!(n, want.len() as u64, "{name}: the mcap Python reader");
+            }
+        }
+        // The chunk header garbled too (its compressed size): nothing at the indexed offset
+        // agrees with the index, so that chunk is lost and named; the others are kept.
+        let mut bad = clean.clone();
+        bad[at + 1..at + 9].copy_from_slice(&0x7FFF_FFFFu64.to_le_bytes());
+        let comp_len = u32::from_le_bytes(bad[at + 37..at + 41].try_into().unwrap()) as usize;
+        let size_at = at + 41 + comp_len;
+        bad[size_at..size_at + 8].copy_from_slice(&1u64.to_le_bytes());
+        let (got, rep) = read_image("damaged.mcap", bad);
+        let lost: usize = summary
+            .read_message_indexes(&clean, ci)
+            .unwrap()
+            .values()
+            .map(|v| v.len())
+            .sum();
+        assert!(lost > 0, "{name}");
+        assert_eq!(got.len(), want.len() - lost, "{name}");
+        assert!(rep.lossy(), "{name}");
+        assert_eq!(rep.damage.len(), 1, "{name}: {:?}", rep.damage);
+        assert_eq!(rep.damage[0].offset, at as u64);
+        assert!(
+            rep.damage[0]
+                .what
+                .contains("no chunk header there agrees with the index")
+                && rep.damage[0].what.contains("the chunk was not read"),
+            "{name}: {}",
+            rep.damage[0].what
+        );
+    }
+}

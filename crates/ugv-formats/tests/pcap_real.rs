@@ -286,3 +286,42 @@ fn shared_raw_payload_dump_is_not_a_capture() {
         Ok(_) => panic!("raw payload dump opened as a capture"),
     }
 }
+
+/// Issue #16 item 9 (the reader's part): a capture whose first record header is garbled
+/// (captured length 0x7FFFFFFF) holds no readable packet; the damage must name the file,
+/// the record's offset (24, right after the global header) and what was expected there,
+/// and not call a whole capture "truncated".
+#[test]
+fn regression_lidar_first_record_damage_is_named_with_its_offset() {
+    let mut bytes = std::fs::read(fixture("velodyne_vlp16.pcap")).unwrap();
+    let total = bytes.len();
+    bytes[24 + 8..24 + 12].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes());
+    let mut r =
+        PcapFile::from_bytes(bytes, Path::new("first-bad.pcap"), Default::default()).unwrap();
+    let s = r.summary().unwrap();
+    assert_eq!(s.topics[&DATA_CONNECTION].count, 0);
+    let scan = r.scan_report().clone();
+    let mut n = 0u64;
+    let rep = r
+        .read(&Filter::default(), &mut |_| {
+            n += 1;
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert_eq!(n, 0);
+    for rep in [&scan, &rep] {
+        assert!(rep.lossy());
+        assert_eq!(rep.damage.len(), 1, "{:?}", rep.damage);
+        let d = &rep.damage[0];
+        assert_eq!(d.path, PathBuf::from("first-bad.pcap"));
+        assert_eq!(d.offset, 24);
+        assert_eq!(
+            d.what,
+            format!(
+                "pcap record header declares 2147483647 captured bytes, expected at most the \
+                 capture's snap length 65535 (a damaged record header; {} bytes follow it)",
+                total - 24 - 16
+            )
+        );
+    }
+}

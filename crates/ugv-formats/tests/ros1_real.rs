@@ -298,3 +298,121 @@ fn tempfile_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// The records of a bag's data section up to the index: (offset, op, header length, data
+/// length, `count` field of index data records).
+fn top_records(b: &[u8]) -> Vec<(usize, u8, usize, usize, u32)> {
+    let u32_at = |p: usize| u32::from_le_bytes(b[p..p + 4].try_into().unwrap());
+    let field = |h: &[u8], name: &[u8]| -> Option<Vec<u8>> {
+        let mut p = 0;
+        while p + 4 <= h.len() {
+            let n = u32::from_le_bytes(h[p..p + 4].try_into().unwrap()) as usize;
+            let f = &h[p + 4..p + 4 + n];
+            let eq = f.iter().position(|&c| c == b'=').unwrap();
+            if &f[..eq] == name {
+                return Some(f[eq + 1..].to_vec());
+            }
+            p += 4 + n;
+        }
+        None
+    };
+    let mut out = Vec::new();
+    let mut pos = 13;
+    while pos < b.len() {
+        let hl = u32_at(pos) as usize;
+        let h = &b[pos + 4..pos + 4 + hl];
+        let dl = u32_at(pos + 4 + hl) as usize;
+        let op = field(h, b"op").unwrap()[0];
+        let count =
+            field(h, b"count").map_or(0, |v| u32::from_le_bytes(v[..4].try_into().unwrap()));
+        out.push((pos, op, hl, dl, count));
+        pos += 8 + hl + dl;
+    }
+    out
+}
+
+/// Issue #16 item 5: u32 0x7FFFFFFF over the first chunk record's header length (or its data
+/// length) left `info` (index only) at "0 messages, problems: none found", exit 0: the index
+/// summary skipped the chunk that no longer framed, although the index lists its messages.
+/// The summary must now cross-check index against chunk records, keep the index's promise
+/// of messages and say it is not exact (`from_index: false`, so `info` reads every chunk),
+/// and the read must name the file, the chunk's offset and what was expected there.
+#[test]
+fn regression_info_trusts_index_over_damaged_chunk_header() {
+    let cases = [
+        fixtures().join("peer-written/ros1.bag"),
+        fixtures().join("peer-written/ros1-lz4.bag"),
+        fixtures().join("peer-written/ros1-bz2.bag"),
+        fixtures().join("ros1/example-unsorted-chunks.bag"),
+        fixtures().join("ros1/example.bag"),
+    ];
+    for src in cases {
+        let clean = std::fs::read(&src).unwrap();
+        let name = src.file_name().unwrap().to_str().unwrap().to_string();
+        let mut bag = Ros1Bag::from_bytes(clean.clone(), Path::new(&name)).unwrap();
+        let s = bag.summary().unwrap();
+        assert!(s.from_index, "{name}: an intact bag's index is used");
+        let total: u64 = s.topics.values().map(|t| t.count).sum();
+        let recs = top_records(&clean);
+        let first = recs.iter().position(|r| r.1 == 0x05).unwrap();
+        let (chunk_pos, _, hlen, _, _) = recs[first];
+        // The index data records right after the chunk count its messages.
+        let in_chunk: u64 = recs[first + 1..]
+            .iter()
+            .take_while(|r| r.1 == 0x04)
+            .map(|r| u64::from(r.4))
+            .sum();
+        assert!(in_chunk > 0 && in_chunk <= total, "{name}");
+        let remain = clean.len() - chunk_pos - 4;
+        for (what, at, avail) in [
+            ("record header", chunk_pos, remain),
+            ("record data", chunk_pos + 4 + hlen, remain - hlen - 4),
+        ] {
+            let mut bad = clean.clone();
+            bad[at..at + 4].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes());
+            let label = format!("damaged-{name}");
+            let mut bag = Ros1Bag::from_bytes(bad, Path::new(&label)).unwrap();
+            assert!(
+                bag.is_indexed(),
+                "{name} {what}: the index itself is intact"
+            );
+            let s = bag.summary().unwrap();
+            assert!(
+                !s.from_index,
+                "{name} {what}: an index the chunk records contradict is not exact"
+            );
+            assert_eq!(
+                s.topics.values().map(|t| t.count).sum::<u64>(),
+                total,
+                "{name} {what}: the summary keeps what the index lists"
+            );
+            let mut got = 0u64;
+            let rep = bag
+                .read(&Filter::default(), &mut |_| {
+                    got += 1;
+                    ControlFlow::Continue(())
+                })
+                .unwrap();
+            assert_eq!(
+                got,
+                total - in_chunk,
+                "{name} {what}: the other chunks are read"
+            );
+            assert_eq!(rep.messages, got);
+            assert_eq!(rep.damage.len(), 1, "{name} {what}: {:?}", rep.damage);
+            let d = &rep.damage[0];
+            assert_eq!(d.path, PathBuf::from(&label));
+            assert_eq!(d.offset, chunk_pos as u64, "{name} {what}");
+            let declared = format!("{what} declares 2147483647 bytes but only {avail} remain");
+            assert!(
+                d.what
+                    .starts_with("expected the chunk record (op 0x05) the index lists here")
+                    && d.what.contains(&declared)
+                    && d.what
+                        .contains(&format!("the {in_chunk} messages the index lists")),
+                "{name} {what}: {}",
+                d.what
+            );
+        }
+    }
+}

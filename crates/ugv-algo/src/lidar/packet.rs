@@ -873,6 +873,8 @@ fn median(v: &mut [f64]) -> Option<f64> {
 /// plausible (5–20 Hz).
 pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<Detection> {
     let mut first: Option<PacketHeader> = None;
+    // Index of the packet `first` came from, for messages.
+    let mut first_index = 0u64;
     let mut spacings = Vec::new();
     let mut steps = Vec::new();
     let mut last_time: Option<u32> = None;
@@ -885,6 +887,7 @@ pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<
         seen += 1;
         if first.is_none() {
             first = Some(h);
+            first_index = i as u64;
         }
         if let Some(t) = last_time {
             let dt = (h.device_time_us as i64 - t as i64).rem_euclid(3_600_000_000);
@@ -977,7 +980,7 @@ pub fn detect_model<'a, I: IntoIterator<Item = &'a [u8]>>(packets: I) -> Result<
             )))
         }
         p => Err(LidarError::UnsupportedModel {
-            index: 0,
+            index: first_index,
             product: p,
             name: product_name(p),
         }),

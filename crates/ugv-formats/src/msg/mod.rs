@@ -35,8 +35,9 @@ pub use kind::TypedKind;
 pub use md5::ros1_md5sum;
 pub use ros1defs::{ros1_definition, Ros1Definition};
 pub use typed::{
-    decode_typed, CameraInfo, CompressedImage, Header, Image, Imu, NavSatFix, Odometry,
-    PointCloud2, PointField, Pose, PoseStamped, PoseWithCovarianceStamped, Quaternion, TfMessage,
-    TransformStamped, Twist, TwistStamped, Typed, Vector3, VelodynePacket, VelodyneScan,
+    decode_leading_header, decode_typed, CameraInfo, CompressedImage, Header, Image, Imu,
+    NavSatFix, Odometry, PointCloud2, PointField, Pose, PoseStamped, PoseWithCovarianceStamped,
+    Quaternion, TfMessage, TransformStamped, Twist, TwistStamped, Typed, Vector3, VelodynePacket,
+    VelodyneScan,
 };
 pub use value::{Struct, Value};

@@ -377,6 +377,14 @@ impl Typed<'_> {
     }
 }
 
+/// Decodes the `std_msgs/Header` a message starts with (for types without a typed fast path
+/// whose definition's first field is the header: their stamp is still indexed).
+pub fn decode_leading_header(encoding: Encoding, data: &[u8]) -> Result<Header> {
+    Cursor::new(encoding, data)
+        .and_then(|mut c| header(&mut c))
+        .map_err(|f| f.into_error("std_msgs/Header"))
+}
+
 /// Decodes `data` as `kind` in `encoding` (ROS1 or CDR; anything else is an error).
 /// Trailing bytes after the last field are ignored, as CDR writers may pad.
 pub fn decode_typed<'a>(kind: TypedKind, encoding: Encoding, data: &'a [u8]) -> Result<Typed<'a>> {
