@@ -5,8 +5,8 @@
 //! parsing and payload decoding live in the `ugv-formats` crate.
 
 pub mod config;
-pub mod fsutil;
 pub mod hash;
+pub mod output;
 pub mod stages;
 pub mod store;
 

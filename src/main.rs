@@ -69,7 +69,7 @@ into place when complete. Exit 3 when damaged input lost data (everything intact
         /// Only ingest this topic (repeatable); other topics are listed as skipped.
         #[arg(long = "topic", value_name = "TOPIC")]
         topics: Vec<String>,
-        /// Replace an existing drive directory.
+        /// Replace an earlier drive store at --out (only a drive store, and never one holding an input).
         #[arg(long)]
         force: bool,
         /// Print a machine-readable JSON summary.
@@ -107,7 +107,7 @@ and renamed when complete; re-running with the same inputs reports `up to date`.
         /// Worker threads (default: all cores); output is identical for any count.
         #[arg(long)]
         threads: Option<usize>,
-        /// Rebuild even when an existing dataset is there.
+        /// Rebuild even when an existing dataset is there (only an earlier dataset is replaced).
         #[arg(long)]
         force: bool,
         /// Print a machine-readable JSON summary.
@@ -234,7 +234,7 @@ options give byte-identical files on any thread count.")]
         /// Leave out the camera and the LiDAR (odometry, IMU, ground truth, steering only): fast drives for fusion experiments.
         #[arg(long)]
         odometry_only: bool,
-        /// Replace an existing output directory.
+        /// Replace an earlier simulation at --out (only a directory with simulate.json).
         #[arg(long)]
         force: bool,
         /// Print a machine-readable JSON summary.
@@ -315,7 +315,7 @@ the field of view from left (+FOV) to right (-FOV); the nearest return wins a ce
         /// Stop after this many scans.
         #[arg(long)]
         limit: Option<usize>,
-        /// Replace an existing output directory.
+        /// Replace an earlier export at --out (only a directory with scans.json).
         #[arg(long)]
         force: bool,
         /// Print a machine-readable JSON summary.
@@ -378,6 +378,9 @@ struct OdoArgs {
     /// Report directory to create (drive form).
     #[arg(long, short)]
     out: Option<PathBuf>,
+    /// Replace an earlier report in --out (drive form).
+    #[arg(long)]
+    force: bool,
     /// GeoJSON regions or CSV intervals giving each time's environment class.
     #[arg(long)]
     labels: Option<PathBuf>,
@@ -455,6 +458,8 @@ fn tune_malloc() {
 
 fn main() -> ExitCode {
     tune_malloc();
+    // Partial outputs are removed on SIGINT/SIGTERM (exit 130/143).
+    ugvdata::output::cleanup::install();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -562,6 +567,7 @@ fn evaluate_odometry(a: OdoArgs) -> anyhow::Result<i32> {
         predictions: a.predictions.clone(),
         rule: a.delta.map(|_| rule),
         t_max_diff: a.t_max_diff,
+        force: a.force,
     };
     let r = odometry::drive::evaluate(&req)
         .with_context(|| format!("evaluating odometry into {}", out.display()))?;
@@ -1013,9 +1019,17 @@ fn run(cli: Cli) -> anyhow::Result<i32> {
                 print_out(&(serde_json::to_string_pretty(&summary)? + "\n"))?;
             } else {
                 let mut s = format!("drive store: {}\n", outcome.dir.display());
+                // Columns as wide as their widest entry (names and topics of real logs run
+                // long; fixed widths misaligned them).
+                let width = |f: &dyn Fn(&str, &ugvdata::store::manifest::Stream) -> usize| {
+                    m.streams.iter().map(|(n, st)| f(n, st)).max().unwrap_or(0)
+                };
+                let wn = width(&|n, _| n.chars().count());
+                let wc = width(&|_, st| st.count.to_string().len());
+                let wt = width(&|_, st| st.topic.chars().count());
                 for (name, st) in &m.streams {
                     s += &format!(
-                        "  {name:24} {:8} msgs  {:<40} role {} ({})\n",
+                        "  {name:wn$}  {:>wc$} msgs  {:wt$}  role {} ({})\n",
                         st.count, st.topic, st.role, st.role_source
                     );
                 }

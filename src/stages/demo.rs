@@ -76,6 +76,8 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             out.display()
         );
     }
+    // One demo per directory at a time: a second one fails here, naming the first.
+    let _lock = crate::output::lock_dir(out, "demo")?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     // The built-in recipes, written out so the user sees (and can edit) what ran.
     let recipes = out.join("pipelines");
@@ -265,6 +267,7 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
                 rel_tol: 0.1,
             }),
             t_max_diff: 0.01,
+            force: true,
         })
         .with_context(|| format!("evaluating the {name} odometry"))?;
         let d = &o.summary["drives"][0];

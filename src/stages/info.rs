@@ -92,6 +92,7 @@ pub fn info(path: &Path, full: bool) -> ugv_formats::Result<Info> {
         })
         .collect();
     let mut problems = Vec::new();
+    problems.extend(r.warnings().iter().map(|w| format!("warning: {w}")));
     let mut lossy = false;
     let mut scanned = !summary.from_index;
     if full || !summary.from_index {
@@ -112,8 +113,26 @@ pub fn info(path: &Path, full: bool) -> ugv_formats::Result<Info> {
                 d.what
             ));
         }
+        for d in &report.repaired {
+            problems.push(format!(
+                "{}: at byte {}: {} (recovered)",
+                d.path.display(),
+                d.offset,
+                d.what
+            ));
+        }
         for (k, n) in &report.skipped {
             problems.push(format!("skipped {n} records: {k}"));
+        }
+        // What the index promised against what could be read (a bag whose index lists
+        // messages in chunks that no longer frame).
+        let promised: u64 = summary.topics.values().map(|t| t.count).sum();
+        if lossy && promised > report.messages {
+            problems.push(format!(
+                "{promised} messages listed by the file's index, {} read: {} lost",
+                report.messages,
+                promised - report.messages
+            ));
         }
         for (t, s) in topics.iter_mut().zip(stats) {
             let n = s.count();

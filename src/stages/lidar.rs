@@ -22,7 +22,7 @@ use ugv_algo::lidar::{
 use ugv_formats::msg::{decode_typed, Typed, TypedKind};
 use ugv_formats::{Filter, Format};
 
-use crate::fsutil::{publish, temp_sibling};
+use crate::output::{OutputError, OutputKind, Staging};
 use crate::store::table::{Col, Table, TableError, TableWriter};
 
 /// Packets looked at before the sensor model is decided.
@@ -208,9 +208,9 @@ pub enum LidarStageError {
     /// No packets to work on.
     #[error("{path}: {what}")]
     NoPackets { path: PathBuf, what: String },
-    /// The output exists.
-    #[error("{0}: already exists (use --force to replace it)")]
-    Exists(PathBuf),
+    /// The output cannot be written (exists, busy, not replaceable).
+    #[error(transparent)]
+    Output(#[from] OutputError),
     /// PNG encoding failed.
     #[error("{path}: {detail}")]
     Image { path: PathBuf, detail: String },
@@ -546,11 +546,22 @@ impl Run<'_> {
     }
 }
 
+/// A LiDAR export, recognised by its `scans.json`.
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "lidar",
+    manifest: "scans.json",
+    recognise: is_scans_json,
+};
+
+fn is_scans_json(v: &serde_json::Value) -> bool {
+    v["scans"].is_array() && v["files"].is_array() && v["image"].is_object()
+}
+
 /// Runs an export.
 pub fn export(req: &LidarRequest) -> Result<LidarOutcome, LidarStageError> {
-    if req.out.exists() && !req.force {
-        return Err(LidarStageError::Exists(req.out.clone()));
-    }
+    let mut inputs = vec![req.input.clone()];
+    inputs.extend(req.calibration.clone());
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
     let calibration = match &req.calibration {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(io_err(p))?;
@@ -566,23 +577,9 @@ pub fn export(req: &LidarRequest) -> Result<LidarOutcome, LidarStageError> {
         }
         None => None,
     };
-    let tmp = temp_sibling(&req.out, "tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    let result = export_into(req, calibration, &tmp);
-    match result {
-        Ok(outcome) => {
-            publish(&tmp, &req.out)
-                .map_err(|(path, source)| LidarStageError::Io { path, source })?;
-            Ok(outcome)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            Err(e)
-        }
-    }
+    let outcome = export_into(req, calibration, staging.dir())?;
+    staging.publish()?;
+    Ok(outcome)
 }
 
 fn export_into(
@@ -728,10 +725,20 @@ fn export_into(
             (a.stats(), a.clock_summary())
         }
         Assembling::Detecting(_) => {
+            // Damage that ended the read before any packet is the reason there are none:
+            // name it (file, offset, what was expected) rather than hide it.
+            let what = if damage.is_empty() {
+                "no Velodyne data packets found".into()
+            } else {
+                format!(
+                    "no Velodyne data packets found; the input is damaged: {}",
+                    damage.join("; ")
+                )
+            };
             return Err(LidarStageError::NoPackets {
                 path: req.input.clone(),
-                what: "no Velodyne data packets found".into(),
-            })
+                what,
+            });
         }
     };
     let det = run.detection.clone().expect("detected when running");

@@ -7,15 +7,18 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use ugv_sim::{SimOptions, SimSummary};
 
-use crate::fsutil::{publish, temp_sibling};
 use crate::hash::sha256_file;
+use crate::output::{OutputError, OutputKind, Staging};
+
+/// The `schema` of `simulate.json`.
+pub const SCHEMA: &str = "https://ugvdata.dev/schemas/simulate-summary.schema.json";
 
 /// Simulation failures.
 #[derive(Debug, thiserror::Error)]
 pub enum SimulateError {
-    /// The output exists and `force` was not given.
-    #[error("{0}: already exists; pass --force to replace it")]
-    Exists(PathBuf),
+    /// The output cannot be written (exists, busy, not replaceable).
+    #[error(transparent)]
+    Output(#[from] OutputError),
     /// The simulator failed.
     #[error(transparent)]
     Sim(#[from] ugv_sim::SimError),
@@ -88,17 +91,9 @@ pub fn simulate(
     force: bool,
     progress: &dyn Fn(f64),
 ) -> Result<SimulateReport, SimulateError> {
-    if out.exists() && !force {
-        return Err(SimulateError::Exists(out.to_path_buf()));
-    }
-    let tmp = temp_sibling(out, "simulating");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| SimulateError::Io {
-            path: tmp.clone(),
-            source: e,
-        })?;
-    }
-    let result = (|| {
+    let staging = Staging::begin(out, OUTPUT, force, &[])?;
+    let tmp = staging.dir().to_path_buf();
+    let result = (|| -> Result<SimulateReport, SimulateError> {
         let summary = ugv_sim::simulate(opts, &tmp, progress)?;
         let mut outputs = Vec::new();
         for f in &summary.files {
@@ -114,7 +109,7 @@ pub fn simulate(
             });
         }
         let report = SimulateReport {
-            schema: "https://ugvdata.dev/schemas/simulate-summary.schema.json",
+            schema: SCHEMA,
             ugvdata_version: env!("CARGO_PKG_VERSION"),
             out: out.display().to_string(),
             options: options_json(opts),
@@ -124,11 +119,19 @@ pub fn simulate(
         let p = tmp.join("simulate.json");
         let text = serde_json::to_string_pretty(&report).expect("plain values") + "\n";
         std::fs::write(&p, text).map_err(|e| SimulateError::Io { path: p, source: e })?;
-        publish(&tmp, out).map_err(|(path, source)| SimulateError::Io { path, source })?;
         Ok(report)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
-    result
+    })()?;
+    staging.publish()?;
+    Ok(result)
+}
+
+/// A simulated drive, recognised by its `simulate.json`.
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "simulate",
+    manifest: "simulate.json",
+    recognise: is_simulate_json,
+};
+
+fn is_simulate_json(v: &serde_json::Value) -> bool {
+    v["schema"] == SCHEMA
 }

@@ -27,20 +27,55 @@ pub enum StoreError {
     /// A blob file is damaged.
     #[error(transparent)]
     Blob(#[from] BlobError),
+    /// The store was replaced (by `ingest --force` of another run) while this one read it.
+    #[error("{}: the drive store was replaced while it was being read (another run published a new one); nothing read from the new store was used — run this command again", dir.display())]
+    Replaced { dir: PathBuf },
+}
+
+/// The identity (device, inode) of a directory, where the platform has one.
+fn dir_identity(dir: &Path) -> Option<(u64, u64)> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        std::fs::metadata(dir).ok().map(|m| (m.dev(), m.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = dir;
+        None
+    }
 }
 
 /// An opened drive store.
+///
+/// A store is published by an atomic rename and replaced by an atomic swap
+/// (`crate::output`), so its directory's inode names one whole store. Every file is opened
+/// by path and then checked to come from the directory `drive.json` was read from: a store
+/// swapped under a reader either goes on being read from the old files (already open) or
+/// fails with [`StoreError::Replaced`], never mixes the two.
 #[derive(Debug, Clone)]
 pub struct Drive {
     /// The drive directory.
     pub dir: PathBuf,
     /// Its manifest.
     pub manifest: DriveManifest,
+    identity: Option<(u64, u64)>,
 }
 
 impl Drive {
+    /// Fails if `dir` no longer names the store that was opened.
+    fn still_same(&self) -> Result<(), StoreError> {
+        if self.identity.is_some() && dir_identity(&self.dir) != self.identity {
+            return Err(StoreError::Replaced {
+                dir: self.dir.clone(),
+            });
+        }
+        Ok(())
+    }
+
     /// Opens `dir/drive.json`.
     pub fn open(dir: &Path) -> Result<Self, StoreError> {
+        let identity = dir_identity(dir);
         let path = dir.join("drive.json");
         let text = std::fs::read_to_string(&path).map_err(|source| StoreError::Io {
             path: path.clone(),
@@ -57,10 +92,13 @@ impl Drive {
                 detail: format!("schema `{}`, expected `{DRIVE_SCHEMA}`", manifest.schema),
             });
         }
-        Ok(Drive {
+        let drive = Drive {
             dir: dir.to_path_buf(),
             manifest,
-        })
+            identity,
+        };
+        drive.still_same()?;
+        Ok(drive)
     }
 
     /// Streams with role `role` and at least one row, by name.
@@ -94,8 +132,10 @@ impl Drive {
         let file = std::fs::File::open(&path).map_err(|source| StoreError::Io {
             path: path.clone(),
             source,
-        })?;
-        let df = ParquetReader::new(file)
+        });
+        // Checked after the open: an open file stays the old store's whatever happens next.
+        self.still_same()?;
+        let df = ParquetReader::new(file?)
             .with_columns(Some(cols.iter().map(|c| c.to_string()).collect()))
             .with_slice(slice)
             .finish()
@@ -112,7 +152,9 @@ impl Drive {
             path: self.table_path(stream),
             detail: "stream has no blob file".into(),
         })?;
-        Ok(BlobReader::open(&self.dir.join(name))?)
+        let reader = BlobReader::open(&self.dir.join(name));
+        self.still_same()?;
+        Ok(reader?)
     }
 }
 
@@ -219,5 +261,64 @@ impl Frame {
             .zip(hdr)
             .map(|(l, h)| h.unwrap_or(l as i64))
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::IngestConfig;
+    use crate::stages::ingest::{ingest, IngestRequest};
+
+    fn store(out: &Path, bag: &str, force: bool) {
+        let bag = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures/ros1")
+            .join(bag);
+        ingest(
+            &IngestRequest {
+                inputs: &[bag],
+                out,
+                config: &IngestConfig::default(),
+                topics: None,
+                force,
+            },
+            &indicatif::ProgressBar::hidden(),
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn a_store_replaced_under_a_reader_fails_clearly_instead_of_mixing() {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("drive");
+        store(&out, "test1.bag", false);
+        let drive = Drive::open(&out).unwrap();
+        let (name, stream) = drive.manifest.streams.iter().next().unwrap();
+        let before = drive
+            .read_columns(stream, &["log_time_ns"])
+            .unwrap()
+            .height();
+        assert!(before > 0, "{name}");
+        // Another run replaces it (an atomic swap: the path now names a new directory).
+        store(&out, "test1.bag", true);
+        match drive.read_columns(stream, &["log_time_ns"]) {
+            Err(StoreError::Replaced { dir }) => assert_eq!(dir, out),
+            other => panic!("expected Replaced, got {:?}", other.map(|f| f.height())),
+        }
+        let e = drive.read_columns(stream, &["log_time_ns"]).err().unwrap();
+        assert!(
+            e.to_string()
+                .contains("was replaced while it was being read"),
+            "{e}"
+        );
+        // Reopened, it reads the new store.
+        let again = Drive::open(&out).unwrap();
+        assert_eq!(
+            again
+                .read_columns(stream, &["log_time_ns"])
+                .unwrap()
+                .height(),
+            before
+        );
     }
 }

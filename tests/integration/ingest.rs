@@ -460,15 +460,221 @@ fn nebula_db3_without_definitions_ingests_velodyne_scans() {
 fn a_topic_split_across_files_is_one_stream() {
     let d = tempdir();
     let out = d.path().join("drive");
-    let bag = fixtures().join("ros1/test2.bag");
-    let b = bag.to_str().unwrap();
-    let (code, _, err) = run_text(&["ingest", b, b, "--out", out.to_str().unwrap()]);
+    // Two recordings of one topic and type (/imu/data, sensor_msgs/Imu).
+    let (a, b) = (
+        fixtures().join("ros1/test1.bag"),
+        fixtures().join("ros1/test2.bag"),
+    );
+    let (code, _, err) = run_text(&[
+        "ingest",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
-    assert_eq!(m["streams"].as_object().unwrap().len(), 2);
-    assert_eq!(m["streams"]["imu"]["count"], 2 * 3061);
+    assert_eq!(m["streams"]["imu"]["count"], 11865 + 3061);
     assert_eq!(m["streams"]["imu"]["sources"], serde_json::json!([0, 1]));
     // the second file starts over in time: reported, not hidden
     assert_eq!(m["streams"]["imu"]["out_of_order"], 1);
+}
+
+#[test]
+fn regression_a_copy_of_the_same_bag_was_ingested_twice() {
+    // A copy has its own inode: caught by content (the sha256 the manifest records).
+    let d = tempdir();
+    let bag = fixtures().join("ros1/test2.bag");
+    let copy = d.path().join("copy-of-test2.bag");
+    std::fs::copy(&bag, &copy).unwrap();
+    let out = d.path().join("drive");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        copy.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("have the same content (sha256"), "{err}");
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read_dir(d.path()).unwrap().count(),
+        1,
+        "nothing left"
+    );
+}
+
+/// A ROS1 bag with one `nav_msgs/OccupancyGrid` (a type with no typed fast path).
+fn occupancy_grid_bag(path: &std::path::Path, stamp_sec: u32, stamp_nsec: u32) {
+    use ugv_formats::msg::Ros1Definition;
+    use ugv_formats::write::ros1bag::{BagCompression, BagWriter};
+    let text = "Header header\nMapMetaData info\nint8[] data\n\
+================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: nav_msgs/MapMetaData\ntime map_load_time\nfloat32 resolution\nuint32 width\nuint32 height\ngeometry_msgs/Pose origin\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+    let def = Ros1Definition {
+        msg_type: "nav_msgs/OccupancyGrid".into(),
+        text: text.into(),
+        md5sum: "3381f2d731d4076ec5c71b0759edbe4e".into(),
+    };
+    let mut m = Vec::new();
+    m.extend(7u32.to_le_bytes()); // seq
+    m.extend(stamp_sec.to_le_bytes());
+    m.extend(stamp_nsec.to_le_bytes());
+    m.extend(3u32.to_le_bytes());
+    m.extend(b"map");
+    m.extend([0u8; 8]); // map_load_time
+    m.extend(0.05f32.to_le_bytes());
+    m.extend(2u32.to_le_bytes());
+    m.extend(2u32.to_le_bytes());
+    for v in [0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] {
+        m.extend(v.to_le_bytes());
+    }
+    m.extend(4u32.to_le_bytes());
+    m.extend([0u8, 100, 255, 0]);
+    let f = std::fs::File::create(path).unwrap();
+    let mut w = BagWriter::new(f, BagCompression::None).unwrap();
+    let c = w.add_connection("/map", &def, true);
+    w.write(c, 1_700_000_010_000_000_000, &m).unwrap();
+    // A namespaced topic as real robots have them (longer than any fixed column).
+    let c = w.add_connection(
+        "/robot_1/navigation/global_costmap/costmap_full_resolution",
+        &def,
+        false,
+    );
+    w.write(c, 1_700_000_011_000_000_000, &m).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn regression_raw_occupancy_grid_rows_had_a_null_header_stamp() {
+    let d = tempdir();
+    let bag = d.path().join("map.bag");
+    occupancy_grid_bag(&bag, 1_700_000_000, 250);
+    let out = d.path().join("drive");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let (_, s) = manifest["streams"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .find(|(_, s)| s["topic"] == "/map")
+        .unwrap();
+    let df = read_table(&out.join(s["table"].as_str().unwrap())).unwrap();
+    assert_eq!(df.height(), 1);
+    let h = df.column("header_stamp_ns").unwrap().i64().unwrap().get(0);
+    assert_eq!(h, Some(1_700_000_000_000_000_250));
+    let log = df
+        .column("log_time_ns")
+        .unwrap()
+        .cast(&DataType::Int64)
+        .unwrap();
+    assert_eq!(log.i64().unwrap().get(0), Some(1_700_000_010_000_000_000));
+}
+
+#[test]
+fn regression_ingest_text_columns_misaligned_with_long_names() {
+    // A namespaced topic runs past the old fixed 24/40-character columns.
+    let d = tempdir();
+    let out = d.path().join("drive");
+    let bag = d.path().join("map.bag");
+    occupancy_grid_bag(&bag, 1_700_000_000, 250);
+    let (code, text, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let rows: Vec<&str> = text.lines().filter(|l| l.contains(" msgs  ")).collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    let col = |l: &str, pat: &str| l.find(pat).unwrap();
+    let first_msgs = col(rows[0], " msgs  ");
+    let first_role = col(rows[0], "  role ");
+    for r in &rows {
+        assert_eq!(col(r, " msgs  "), first_msgs, "{text}");
+        assert_eq!(col(r, "  role "), first_role, "{text}");
+    }
+}
+
+/// A copy of the nebula VLP-16 rosbag2 bag with an empty `serialization_format` (metadata and
+/// topics table), as some of nebula's own test bags have.
+fn nebula_with_empty_format(root: &std::path::Path) -> std::path::PathBuf {
+    let src = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
+    let dir = root.join("bag");
+    std::fs::create_dir(&dir).unwrap();
+    for e in std::fs::read_dir(&src).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+    }
+    let meta = dir.join("metadata.yaml");
+    let text = std::fs::read_to_string(&meta)
+        .unwrap()
+        .replace("serialization_format: cdr", "serialization_format: \"\"");
+    std::fs::write(&meta, text).unwrap();
+    let db = rusqlite::Connection::open(dir.join("1673400471837873222_0.db3")).unwrap();
+    db.execute("UPDATE topics SET serialization_format = ''", [])
+        .unwrap();
+    dir
+}
+
+#[test]
+fn regression_empty_serialization_format_was_stored_raw() {
+    let d = tempdir();
+    let bag = nebula_with_empty_format(d.path());
+    let out = d.path().join("drive");
+    let (code, _, err) = run_text(&[
+        "ingest",
+        bag.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let (_, s) = m["streams"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .find(|(_, s)| s["topic"] == "/velodyne_packets")
+        .unwrap();
+    assert_eq!(s["kind"], "velodyne_scan", "{s}");
+    assert_eq!(s["count"], 4);
+    let problems: Vec<&str> = m["problems"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_str().unwrap())
+        .collect();
+    assert!(
+        problems
+            .iter()
+            .any(|p| p.starts_with("warning:") && p.contains("read as CDR")),
+        "{problems:?}"
+    );
+    assert_eq!(m["lossy"], false);
+    // And `lidar` finds the scans on the bag itself.
+    let (code, _, err) = run_text(&[
+        "lidar",
+        bag.to_str().unwrap(),
+        "--out",
+        d.path().join("scans").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
 }

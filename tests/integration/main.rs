@@ -1,6 +1,7 @@
 //! Integration tests: the real `ugvdata` binary on the fixtures.
 
 mod cli;
+mod damage;
 mod dataset;
 mod info;
 mod ingest;
@@ -8,7 +9,10 @@ mod lidar;
 mod odometry;
 mod peer_written;
 mod python_readers;
+mod races;
 mod release;
+mod safety;
 mod schemas;
 mod simulate;
+mod steering_sign;
 mod util;

@@ -247,7 +247,18 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         .unwrap();
     assert_eq!(o.status.code(), Some(70));
     assert!(!rels.join("corridor-steering-1.1.0").exists());
-    assert!(rels.join(".corridor-steering-1.1.0.staging").is_dir());
+    let staged = |rels: &Path| -> Vec<String> {
+        std::fs::read_dir(rels)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(".corridor-steering-1.1.0.tmp-"))
+            .collect()
+    };
+    assert_eq!(
+        staged(&rels).len(),
+        1,
+        "the crashed run's staging directory stays"
+    );
     let (code, out) = run_json(&[
         "release",
         "--dataset",
@@ -263,7 +274,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         "--json",
     ]);
     assert_eq!(code, 0, "{out}");
-    assert!(!rels.join(".corridor-steering-1.1.0.staging").exists());
+    assert!(staged(&rels).is_empty(), "the next run swept it");
     let rel2 = rels.join("corridor-steering-1.1.0");
     let log = std::fs::read_to_string(rel2.join("CHANGELOG.md")).unwrap();
     assert!(

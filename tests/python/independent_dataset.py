@@ -5,7 +5,8 @@ what `ugvdata build-dataset` wrote (its Parquet shards).
 Independent path: rosbags reads the bag; velodyne_decoder decodes each VelodyneScan; the range
 image follows schemas/range-image-encoding.md (row = 15 - ring, column = floor((90 - az) / 0.2),
 nearest return); the camera frame is the latest header.stamp <= scan stamp; steering is the
-latest /teleop/cmd_vel (bag time) <= scan stamp, x 100, clamped to [-100, 100]; the JPEG is
+latest /teleop/cmd_vel (bag time) <= scan stamp, x -100 (REP-103: positive angular.z turns left;
+labels are negative = left), clamped to [-100, 100]; the JPEG is
 decoded and resized with Pillow (BILINEAR).
 
 Usage: independent_dataset.py DRIVE.bag DATASET_DIR [--max-skew-ms 50] [--window-ms 250]
@@ -117,7 +118,7 @@ def main():
             fail(f"{r['key']}: camera frame {r['camera_time_ns']}, independent {int(cam_t[ci])}")
         if r["skew_ns"] != int(cam_t[ci]) - st:
             fail(f"{r['key']}: skew {r['skew_ns']} vs {int(cam_t[ci]) - st}")
-        want_steer = max(-100.0, min(100.0, cmds[ki][1] * 100.0))
+        want_steer = max(-100.0, min(100.0, -cmds[ki][1] * 100.0))
         if r["steering"] != want_steer:
             fail(f"{r['key']}: steering {r['steering']} vs {want_steer}")
         # camera: Pillow vs ugvdata. jpeg_scaling "none": full decode + BILINEAR resize (ours:

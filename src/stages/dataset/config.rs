@@ -204,7 +204,8 @@ pub struct SteeringConfig {
     pub scale: f64,
     /// Added after scaling (scalar source).
     pub offset: f64,
-    /// Flip the sign (for robots whose positive command turns right).
+    /// Flip the sign: labels are negative = left, and a ROS Twist turns left for a positive
+    /// `angular.z` (REP-103), so Twist sources set this.
     pub invert: bool,
     /// PWM neutral pulse width, ms.
     pub pwm_center_ms: f64,

@@ -87,7 +87,8 @@ pub fn map_value(raw: f64, cfg: &SteeringConfig) -> f64 {
         // Pulse width: 1.5 ms neutral, 1.0 / 2.0 ms full lock.
         SteeringSource::Pwm => (raw - cfg.pwm_center_ms) / cfg.pwm_half_range_ms * 100.0,
     };
-    let v = if cfg.invert { -v } else { v };
+    // `+ 0.0` turns the -0.0 of an inverted zero into 0.0 (JSON and tests print "-0").
+    let v = if cfg.invert { -v + 0.0 } else { v };
     v.clamp(-100.0, 100.0)
 }
 

@@ -26,7 +26,7 @@ use ugv_algo::stats::Moments;
 use ugv_formats::write::npy::npy_f32;
 
 use crate::config::{ConfigError, PipelineConfig};
-use crate::fsutil::{publish, temp_sibling};
+use crate::output::{OutputError, OutputKind, Staging};
 use crate::store::reader::{Drive, StoreError};
 use camera::CameraIndex;
 use config::{
@@ -92,6 +92,29 @@ pub enum BuildError {
     /// The output exists, built from other inputs.
     #[error("{0}: already exists and was built from other inputs or settings (use --force to replace it)")]
     Exists(PathBuf),
+    /// The output cannot be written (busy, not replaceable, not a directory).
+    #[error(transparent)]
+    Output(OutputError),
+}
+
+impl From<OutputError> for BuildError {
+    fn from(e: OutputError) -> Self {
+        match e {
+            OutputError::Exists(p) => BuildError::Exists(p),
+            e => BuildError::Output(e),
+        }
+    }
+}
+
+/// A dataset, recognised by its `manifest.json`.
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "build-dataset",
+    manifest: "manifest.json",
+    recognise: is_dataset_manifest,
+};
+
+fn is_dataset_manifest(v: &Value) -> bool {
+    v["schema"] == DATASET_SCHEMA
 }
 
 impl From<crate::store::blob::BlobError> for BuildError {
@@ -439,12 +462,15 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
 
     let mut ctxs = open_drives(req, &cfg, &label_source)?;
     let inputs_hash = inputs_hash(&cfg, &ctxs, &label_source, req.format);
-    if req.out.exists() && !req.force {
+    if !req.force && req.out.is_dir() {
         if let Some(o) = up_to_date(&req.out, &inputs_hash) {
             return Ok(o);
         }
-        return Err(BuildError::Exists(req.out.clone()));
     }
+    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
+    inputs.push(req.pipeline.clone());
+    inputs.extend(req.labels.clone());
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
 
     // Plan pass.
     let mut drops = Drops::default();
@@ -498,12 +524,8 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
         assign_schedule(&mut plan, &ctxs, &cfg);
     }
 
-    let tmp = temp_sibling(&req.out, "tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    let result = write_all(req, &cfg, &ctxs, &plan, &tmp).and_then(|w| {
+    let tmp = staging.dir().to_path_buf();
+    let outcome = write_all(req, &cfg, &ctxs, &plan, &tmp).and_then(|w| {
         finish(
             req,
             &cfg,
@@ -518,17 +540,9 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
             &tmp,
             schedule_applies,
         )
-    });
-    match result {
-        Ok(outcome) => {
-            publish(&tmp, &req.out).map_err(|(path, source)| BuildError::Io { path, source })?;
-            Ok(outcome)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            Err(e)
-        }
-    }
+    })?;
+    staging.publish()?;
+    Ok(outcome)
 }
 
 fn open_drives(

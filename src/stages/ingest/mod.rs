@@ -18,8 +18,8 @@ use ugv_formats::msg::{decode_typed, TypedKind};
 use ugv_formats::{Connection, Filter, Format, LogReader};
 
 use crate::config::{Clock, IngestConfig, Role};
-use crate::fsutil::{publish, temp_sibling};
 use crate::hash::{sha256_file, Sha256Hex};
+use crate::output::{OutputError, OutputKind, Staging};
 use crate::store::blob::{BlobError, BlobWriter};
 use crate::store::manifest::*;
 use crate::store::table::{TableError, TableWriter};
@@ -49,9 +49,12 @@ pub enum IngestError {
         #[source]
         source: std::io::Error,
     },
-    /// The output exists and `--force` was not given.
-    #[error("{0}: already exists (use --force to replace it)")]
-    Exists(PathBuf),
+    /// The output cannot be written (exists, busy, not replaceable).
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The same file given twice, or a file inside a bag directory also given.
+    #[error("{0}")]
+    DuplicateInput(String),
     /// Nothing to do.
     #[error("no inputs given")]
     NoInputs,
@@ -92,6 +95,8 @@ struct Plan {
     role_source: RoleSource,
     kind: Kind,
     typed: Option<TypedKind>,
+    /// A raw stream whose type starts with a `std_msgs/Header`: its stamp is indexed.
+    raw_header: bool,
     sources: Vec<usize>,
     conn: Connection,
     table: TableWriter,
@@ -136,6 +141,24 @@ fn kind_of(conn: &Connection) -> (Kind, Option<TypedKind>) {
     }
 }
 
+/// Whether `conn`'s type's first field is a `std_msgs/Header` (from the log's definition, or
+/// the built-in one when the log carries none).
+fn leads_with_header(conn: &Connection) -> bool {
+    use ugv_formats::msg::{builtin_definition, parse_definition, FieldType};
+    use ugv_formats::types::DefinitionFormat;
+    let registry = match conn.definition_format {
+        DefinitionFormat::None => builtin_definition(&conn.msg_type)
+            .and_then(|d| parse_definition(&conn.msg_type, &d, DefinitionFormat::Ros2Msg).ok()),
+        f => parse_definition(&conn.msg_type, &conn.definition, f).ok(),
+    };
+    registry.is_some_and(|r| {
+        r.main()
+            .fields
+            .first()
+            .is_some_and(|f| matches!(&f.ty, FieldType::Message(n) if n == "std_msgs/Header"))
+    })
+}
+
 fn unique_name(base: &str, taken: &BTreeMap<String, usize>) -> String {
     if !taken.contains_key(base) {
         return base.to_string();
@@ -146,40 +169,146 @@ fn unique_name(base: &str, taken: &BTreeMap<String, usize>) -> String {
         .unwrap()
 }
 
+/// A drive store, recognised by its `drive.json`.
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "ingest",
+    manifest: "drive.json",
+    recognise: is_drive_manifest,
+};
+
+fn is_drive_manifest(v: &serde_json::Value) -> bool {
+    v["schema"] == DRIVE_SCHEMA
+}
+
 /// Runs an ingest; progress goes to `bar` (pass a hidden bar to stay quiet).
 pub fn ingest(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<IngestOutcome, IngestError> {
     if req.inputs.is_empty() {
         return Err(IngestError::NoInputs);
     }
-    if req.out.exists() && !req.force {
-        return Err(IngestError::Exists(req.out.to_path_buf()));
-    }
+    let staging = Staging::begin(req.out, OUTPUT, req.force, req.inputs)?;
     let cfg = req.config;
     let mut readers = Vec::new();
     for p in req.inputs {
         readers.push(open_input(p, cfg)?);
     }
+    refuse_duplicates(req.inputs, &readers)?;
 
-    let tmp = temp_sibling(req.out, "tmp");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
-    }
+    let tmp = staging.dir().to_path_buf();
     std::fs::create_dir_all(tmp.join("tables")).map_err(io_err(&tmp))?;
     std::fs::create_dir_all(tmp.join("blobs")).map_err(io_err(&tmp))?;
-    let result = ingest_into(req, &mut readers, &tmp, bar);
-    match result {
-        Ok(manifest) => {
-            publish(&tmp, req.out).map_err(|(path, source)| IngestError::Io { path, source })?;
-            Ok(IngestOutcome {
-                manifest,
-                dir: req.out.to_path_buf(),
-            })
+    let manifest = ingest_into(req, &mut readers, &tmp, bar)?;
+    refuse_equal_content(&manifest)?;
+    staging.publish()?;
+    Ok(IngestOutcome {
+        manifest,
+        dir: req.out.to_path_buf(),
+    })
+}
+
+/// The identity of a file: device and inode where the platform has them, else its
+/// canonical path.
+fn file_identity(path: &Path) -> Option<(u64, u64, PathBuf)> {
+    let canon = path.canonicalize().ok()?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let m = std::fs::metadata(&canon).ok()?;
+        Some((m.dev(), m.ino(), PathBuf::new()))
+    }
+    #[cfg(not(unix))]
+    {
+        Some((0, 0, canon))
+    }
+}
+
+/// Refuses a recording given twice: the same file under two names (or twice), or a file
+/// that is part of another input (a rosbag2 directory and one of its own `.db3` files).
+/// Ingesting it would double its messages with nothing to say so.
+fn refuse_duplicates(
+    inputs: &[PathBuf],
+    readers: &[Box<dyn LogReader>],
+) -> Result<(), IngestError> {
+    let mut seen: BTreeMap<(u64, u64, PathBuf), usize> = BTreeMap::new();
+    for (i, r) in readers.iter().enumerate() {
+        // The storage files each reader reads (not a shared metadata.yaml: two bare files
+        // of one split bag are two inputs).
+        let mut files = r.paths().to_vec();
+        if files.is_empty() {
+            files.push(inputs[i].clone());
         }
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            Err(e)
+        for f in files {
+            let Some(id) = file_identity(&f) else {
+                continue;
+            };
+            if let Some(&j) = seen.get(&id) {
+                return Err(IngestError::DuplicateInput(duplicate_message(
+                    &inputs[j], &inputs[i], &f,
+                )));
+            }
+            seen.insert(id, i);
         }
     }
+    Ok(())
+}
+
+/// Refuses two inputs holding a storage file of the same content (a copy of the same bag
+/// under another name): found from the hashes the manifest records anyway, before anything
+/// is published.
+fn refuse_equal_content(m: &DriveManifest) -> Result<(), IngestError> {
+    let mut seen: BTreeMap<(u64, &str), (usize, &str)> = BTreeMap::new();
+    for (i, src) in m.sources.iter().enumerate() {
+        for f in &src.files {
+            // metadata.yaml can coincide between distinct bags; empty files always do.
+            if f.size == 0 || f.name.ends_with("metadata.yaml") {
+                continue;
+            }
+            match seen.get(&(f.size, f.sha256.as_str())) {
+                Some(&(j, name)) if j != i => {
+                    return Err(IngestError::DuplicateInput(format!(
+                        "duplicate input: {} ({name}) and {} ({}) have the same content (sha256 {}); its messages would be ingested twice — give each recording once",
+                        m.sources[j].path, src.path, f.name, f.sha256
+                    )));
+                }
+                Some(_) => {}
+                None => {
+                    seen.insert((f.size, f.sha256.as_str()), (i, f.name.as_str()));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn duplicate_message(a: &Path, b: &Path, file: &Path) -> String {
+    let canon = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+    let (ca, cb) = (canon(a), canon(b));
+    let what = if a == b {
+        format!("{} is given twice", a.display())
+    } else if ca == cb {
+        format!("{} and {} are the same file", a.display(), b.display())
+    } else if cb.starts_with(&ca) {
+        format!(
+            "{} is part of the bag {}, given too",
+            b.display(),
+            a.display()
+        )
+    } else if ca.starts_with(&cb) {
+        format!(
+            "{} is part of the bag {}, given too",
+            a.display(),
+            b.display()
+        )
+    } else {
+        format!(
+            "{} and {} both read {}",
+            a.display(),
+            b.display(),
+            file.display()
+        )
+    };
+    format!(
+        "duplicate input: {what}; its messages would be ingested twice — give each recording once"
+    )
 }
 
 fn ingest_into(
@@ -352,6 +481,7 @@ fn read_all(
                 role_source,
                 kind,
                 typed,
+                raw_header: kind == Kind::Raw && leads_with_header(conn),
                 sources: vec![si],
                 conn: conn.clone(),
                 table,
@@ -369,7 +499,7 @@ fn read_all(
     bar.set_length(total);
 
     let mut sources = Vec::new();
-    let problems = Vec::new();
+    let mut problems = Vec::new();
     for (si, r) in readers.iter_mut().enumerate() {
         let routes = &route[si];
         let mut failure: Option<IngestError> = None;
@@ -384,6 +514,9 @@ fn read_all(
             ),
             ..Filter::default()
         };
+        // What the reader resolved on its own (a default it assumed, a conflict it settled)
+        // is not damage, but the user should see it.
+        problems.extend(r.warnings().iter().map(|w| format!("warning: {w}")));
         let report = r.read(&filter, &mut |m| {
             bar.inc(1);
             let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
@@ -406,11 +539,15 @@ fn read_all(
                 None => None,
             };
             let scan_index = p.count - 1;
+            let incoming = rows::Incoming {
+                typed: typed.as_ref(),
+                raw: &m.data,
+                log_time_ns: m.log_time_ns,
+                raw_header: p.raw_header.then_some(p.conn.encoding),
+            };
             match rows::write(
                 p.kind,
-                typed.as_ref(),
-                &m.data,
-                m.log_time_ns,
+                incoming,
                 scan_index,
                 p.table.table(),
                 p.blob.as_mut(),
@@ -440,6 +577,15 @@ fn read_all(
         if let Some(e) = failure {
             return Err(e);
         }
+        // Damage read around without loss: the drive is whole, but say where the file is bad.
+        problems.extend(report.repaired.iter().map(|d| {
+            format!(
+                "{}: at byte {}: {} (recovered: no data lost)",
+                d.path.display(),
+                d.offset,
+                d.what
+            )
+        }));
         sources.push(Source {
             path: req.inputs[si].display().to_string(),
             format: r.format().name().into(),

@@ -263,16 +263,33 @@ fn nmea(packet: &[u8]) -> String {
     String::from_utf8_lossy(&s[..end]).into_owned()
 }
 
+/// One message as `write` takes it.
+#[derive(Clone, Copy)]
+pub struct Incoming<'r, 'd> {
+    /// The typed decoding, for kinds with a fast path.
+    pub typed: Option<&'r Typed<'d>>,
+    /// The serialized payload.
+    pub raw: &'d [u8],
+    /// The log's receive time.
+    pub log_time_ns: u64,
+    /// For a raw stream whose type starts with a header: the payload's encoding, to read it.
+    pub raw_header: Option<ugv_formats::types::Encoding>,
+}
+
 /// Writes one message of a decoded stream as rows (and blobs).
 pub fn write(
     kind: Kind,
-    typed: Option<&Typed<'_>>,
-    raw: &[u8],
-    log_time_ns: u64,
+    msg: Incoming<'_, '_>,
     scan_index: u64,
     table: &mut Table,
     blob: Option<&mut BlobWriter>,
 ) -> Result<Written, RowError> {
+    let Incoming {
+        typed,
+        raw,
+        log_time_ns,
+        raw_header,
+    } = msg;
     let mut blob = blob;
     let mut put = |bytes: &[u8]| -> Result<[u32; 3], RowError> {
         let r = blob
@@ -455,10 +472,13 @@ pub fn write(
         }
         (Kind::Raw, _) => {
             let b = put(raw)?;
+            // A type that starts with a header (OccupancyGrid, ...) keeps its stamp; one that
+            // fails to decode keeps null, as a type without a header does.
+            let h = raw_header.and_then(|e| msg::decode_leading_header(e, raw).ok());
             let mut row = table.row();
-            head(&mut row, log_time_ns, None);
+            head(&mut row, log_time_ns, h.as_ref());
             blob_cols(&mut row, b);
-            one(None)
+            one(h.as_ref())
         }
         (k, _) => unreachable!("stream kind {k:?} got a message of another type"),
     })

@@ -19,7 +19,7 @@ use super::standalone::{metrics, ApeStats, RpeStats};
 use super::trajio::{read_odometry, read_pose_stream, tum_of};
 use super::OdometryError;
 use crate::config::PipelineConfig;
-use crate::fsutil::{publish, temp_sibling};
+use crate::output::{OutputKind, Staging};
 use crate::stages::dataset::config::EnvironmentSource;
 use crate::stages::dataset::labels::{label_path, Intervals, Regions, Track};
 use crate::stages::dataset::DriveSpec;
@@ -50,6 +50,19 @@ pub struct Request {
     pub rule: Option<PairRule>,
     /// Association tolerance (s) when `rule` overrides the config.
     pub t_max_diff: f64,
+    /// Replace an earlier report in `out`.
+    pub force: bool,
+}
+
+/// A report directory, recognised by its `report.json`.
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "evaluate-odometry",
+    manifest: "report.json",
+    recognise: is_report_json,
+};
+
+fn is_report_json(v: &Value) -> bool {
+    v["schema"] == SCHEMA
 }
 
 /// The result: the JSON summary and its text rendering.
@@ -255,6 +268,11 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
             "no drives given (--drives DIR[@ROUTE]...)".into(),
         ));
     }
+    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
+    inputs.push(req.pipeline.clone());
+    inputs.extend(label_file.clone());
+    inputs.extend(req.predictions.clone());
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
     let mut results = Vec::new();
     for spec in &req.drives {
         results.push(evaluate_drive(
@@ -267,8 +285,7 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
             req.predictions.as_deref(),
         )?);
     }
-    let tmp = temp_sibling(&req.out, "odometry");
-    let _ = std::fs::remove_dir_all(&tmp);
+    let tmp = staging.dir().to_path_buf();
     let w = |p: &Path, data: &[u8]| {
         std::fs::write(p, data).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
     };
@@ -333,7 +350,7 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
     )?;
     let md = report::markdown(&results, &summary);
     w(&tmp.join("report.md"), md.as_bytes())?;
-    publish(&tmp, &req.out).map_err(|(p, e)| OdometryError::Io(p, e))?;
+    staging.publish()?;
     Ok(Outcome {
         text: report::text(&results, &req.out),
         summary,

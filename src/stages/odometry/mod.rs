@@ -49,4 +49,7 @@ pub enum OdometryError {
     /// An `[odometry]` value is invalid.
     #[error("{0}")]
     Config(String),
+    /// The report directory cannot be written (exists, busy, not replaceable).
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
 }

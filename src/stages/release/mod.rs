@@ -1,7 +1,8 @@
 //! `ugvdata release`: a built dataset → a versioned, checksummed, documented release
 //! directory, published by plan/commit: everything is written and verified in a staging
 //! directory beside the target, then renamed into place. A version is never overwritten; a
-//! failure leaves no visible release (the staging directory stays until the next run).
+//! failure leaves no visible release (a crashed run's staging directory is swept by the next
+//! run; `crate::output` has the protocol).
 
 pub mod card;
 pub mod verify;
@@ -10,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use serde_json::Value;
+
+use crate::output::{OutputError, OutputKind, Staging};
 
 /// What to release.
 #[derive(Debug, Clone)]
@@ -72,6 +75,9 @@ pub enum ReleaseError {
     /// The version exists.
     #[error("{0} already exists: a released version is never overwritten (release a new version)")]
     Exists(PathBuf),
+    /// The release directory cannot be written (busy, not a directory).
+    #[error(transparent)]
+    Output(crate::output::OutputError),
     /// I/O.
     #[error("{0}: {1}")]
     Io(PathBuf, #[source] std::io::Error),
@@ -85,6 +91,17 @@ pub enum ReleaseError {
         /// What.
         detail: String,
     },
+}
+
+/// A release, recognised by its `release.json` (never replaced).
+pub const OUTPUT: OutputKind = OutputKind {
+    command: "release",
+    manifest: "release.json",
+    recognise: is_release_json,
+};
+
+fn is_release_json(v: &Value) -> bool {
+    v["schema"] == SCHEMA
 }
 
 /// Schema id of the `--json` summary.
@@ -203,12 +220,16 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
             Some(p.clone())
         }
     };
-    std::fs::create_dir_all(&req.out).map_err(io(&req.out))?;
-    // A staging directory of an earlier, interrupted run of this version is stale: restart.
-    let stage = req.out.join(format!(".{name}-{}.staging", req.version));
-    if stage.exists() {
-        std::fs::remove_dir_all(&stage).map_err(io(&stage))?;
-    }
+    let mut inputs = vec![req.dataset.clone()];
+    inputs.extend(req.license_file.clone());
+    inputs.extend(previous.clone());
+    // A release is never replaced: force is off. Staging directories of interrupted runs are
+    // swept here.
+    let staging = Staging::begin(&target, OUTPUT, false, &inputs).map_err(|e| match e {
+        OutputError::Exists(p) => ReleaseError::Exists(p),
+        e => ReleaseError::Output(e),
+    })?;
+    let stage = staging.dir().to_path_buf();
     std::fs::create_dir_all(stage.join("schemas")).map_err(io(&stage))?;
     let mut data_files: Vec<String> = manifest["shards"]
         .as_array()
@@ -274,6 +295,7 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
     std::fs::write(stage.join("SHA256SUMS"), &sums).map_err(io(&stage))?;
     let check = verify::verify(&stage);
     if let Some(p) = check.problems.first() {
+        staging.keep();
         return Err(ReleaseError::Staged {
             path: stage,
             file: p.file.clone(),
@@ -284,10 +306,10 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
     if std::env::var_os("UGVDATA_RELEASE_CRASH_BEFORE_COMMIT").is_some() {
         std::process::exit(70);
     }
-    if target.exists() {
-        return Err(ReleaseError::Exists(target));
-    }
-    std::fs::rename(&stage, &target).map_err(io(&target))?;
+    staging.publish().map_err(|e| match e {
+        OutputError::Taken(p) => ReleaseError::Exists(p),
+        e => ReleaseError::Output(e),
+    })?;
     Ok(ReleaseOutcome {
         schema: SCHEMA,
         path: target.display().to_string(),

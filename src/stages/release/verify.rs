@@ -62,7 +62,9 @@ pub fn files_under(dir: &Path) -> std::io::Result<Vec<String>> {
             let p = e.path();
             if e.file_type()?.is_dir() {
                 stack.push(p);
-            } else {
+            } else if d != dir || e.file_name() != crate::output::sweep::MARKER {
+                // The staging marker is not part of a release: it is removed as the staged
+                // release is published.
                 out.push(rel(dir, &p));
             }
         }
