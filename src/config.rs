@@ -139,13 +139,20 @@ pub enum ConfigError {
     /// Unreadable file.
     #[error("{path}: {source}")]
     Io {
+        /// Path of the pipeline file, displayed as it was passed in.
         path: String,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// Invalid TOML or an invalid key/value; the message names the key and allowed values.
     #[error("{path}: {detail}")]
-    Invalid { path: String, detail: String },
+    Invalid {
+        /// Path of the pipeline file, displayed as it was passed in.
+        path: String,
+        /// The TOML parser's message, naming the key and its allowed values.
+        detail: String,
+    },
 }
 
 impl PipelineConfig {
@@ -185,7 +192,7 @@ mod tests {
 
     #[test]
     fn shipped_pipelines_load() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
         let mut n = 0;
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();

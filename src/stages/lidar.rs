@@ -201,19 +201,31 @@ pub enum LidarStageError {
     /// File system trouble.
     #[error("{path}: {source}")]
     Io {
+        /// File the operation was on (input, calibration or output).
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// No packets to work on.
     #[error("{path}: {what}")]
-    NoPackets { path: PathBuf, what: String },
+    NoPackets {
+        /// The input log (or the calibration file when that is what failed).
+        path: PathBuf,
+        /// Why no packets could be used: missing or ambiguous topic, bad calibration.
+        what: String,
+    },
     /// The output cannot be written (exists, busy, not replaceable).
     #[error(transparent)]
     Output(#[from] OutputError),
     /// PNG encoding failed.
     #[error("{path}: {detail}")]
-    Image { path: PathBuf, detail: String },
+    Image {
+        /// The PNG file being written.
+        path: PathBuf,
+        /// The encoder's error message.
+        detail: String,
+    },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LidarStageError + '_ {

@@ -42,19 +42,30 @@ pub enum BlobError {
     /// I/O failure on the named file.
     #[error("{path}: {source}")]
     Io {
+        /// The blob file being read or written.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// The file is not a complete blob file.
     #[error("{path}: not a complete blob file: {what}")]
-    Corrupt { path: PathBuf, what: String },
+    Corrupt {
+        /// The blob file (empty when the compression worker stopped).
+        path: PathBuf,
+        /// What is wrong: bad magic, a truncated chunk or index, a failed decompression.
+        what: String,
+    },
     /// A reference outside what the file holds.
     #[error("{path}: blob chunk {chunk} offset {offset} len {len} is outside the file's data")]
     BadRef {
+        /// The blob file.
         path: PathBuf,
+        /// Chunk number (0-based) the reference names.
         chunk: u32,
+        /// Byte offset inside the decompressed chunk the reference names.
         offset: u32,
+        /// Payload length in bytes the reference names.
         len: u32,
     },
 }

@@ -14,22 +14,37 @@ pub enum StoreError {
     /// A file of the store could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The store file that could not be read.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// `drive.json` is not a drive manifest this version reads.
     #[error("{path}: not a ugvdata drive manifest: {detail}")]
-    Manifest { path: PathBuf, detail: String },
+    Manifest {
+        /// Path of the store's `drive.json`.
+        path: PathBuf,
+        /// Why it is not readable: invalid JSON, a wrong schema id or a missing field.
+        detail: String,
+    },
     /// A table is missing a column or has the wrong type.
     #[error("{path}: {detail}")]
-    Table { path: PathBuf, detail: String },
+    Table {
+        /// The stream table (Parquet file).
+        path: PathBuf,
+        /// What is wrong: unreadable Parquet, a missing or mistyped column, no blob file.
+        detail: String,
+    },
     /// A blob file is damaged.
     #[error(transparent)]
     Blob(#[from] BlobError),
     /// The store was replaced (by `ingest --force` of another run) while this one read it.
     #[error("{}: the drive store was replaced while it was being read (another run published a new one); nothing read from the new store was used — run this command again", dir.display())]
-    Replaced { dir: PathBuf },
+    Replaced {
+        /// The drive store directory, which now holds another store.
+        dir: PathBuf,
+    },
 }
 
 /// The identity (device, inode) of a directory, where the platform has one.

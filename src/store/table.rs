@@ -245,14 +245,18 @@ pub enum TableError {
     /// I/O on the named file.
     #[error("{path}: {source}")]
     Io {
+        /// The Parquet file being created or opened.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// polars refused the data.
     #[error("{path}: parquet: {source}")]
     Polars {
+        /// The Parquet file being written or read.
         path: PathBuf,
+        /// The polars error.
         #[source]
         source: PolarsError,
     },
@@ -262,9 +266,7 @@ pub enum TableError {
 pub struct TableWriter {
     path: PathBuf,
     table: Table,
-    writer: Option<
-        polars::io::parquet::write::BatchedWriter<crate::hash::HashingWriter<std::fs::File>>,
-    >,
+    writer: Option<BatchedWriter<crate::hash::HashingWriter<std::fs::File>>>,
     hash: crate::hash::HashHandle,
     rows: u64,
 }

@@ -56,24 +56,33 @@ struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 static BYTES: AtomicU64 = AtomicU64::new(0);
 
+// SAFETY: every method forwards to `System` with the caller's arguments unchanged and returns
+// its result, so `Counting` upholds exactly the `GlobalAlloc` contract `System` does; the
+// counters are atomics and never allocate.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         ALLOCS.fetch_add(1, Relaxed);
         BYTES.fetch_add(l.size() as u64, Relaxed);
-        System.alloc(l)
+        // SAFETY: the caller guarantees `l` has non-zero size, as `GlobalAlloc::alloc` requires.
+        unsafe { System.alloc(l) }
     }
     unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
         ALLOCS.fetch_add(1, Relaxed);
         BYTES.fetch_add(l.size() as u64, Relaxed);
-        System.alloc_zeroed(l)
+        // SAFETY: the caller guarantees `l` has non-zero size, as `alloc_zeroed` requires.
+        unsafe { System.alloc_zeroed(l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
         ALLOCS.fetch_add(1, Relaxed);
         BYTES.fetch_add(new as u64, Relaxed);
-        System.realloc(p, l, new)
+        // SAFETY: the caller guarantees `p` came from this allocator (hence `System`) with
+        // layout `l`, and that `new` is non-zero and does not overflow when rounded to `l`'s align.
+        unsafe { System.realloc(p, l, new) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
+        // SAFETY: the caller guarantees `p` came from this allocator (hence `System`) with
+        // layout `l` and is not used again.
+        unsafe { System.dealloc(p, l) }
     }
 }
 

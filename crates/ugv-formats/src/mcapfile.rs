@@ -1761,7 +1761,7 @@ mod tests {
             .add_channel(0, "/blob", "application/octet-stream", &BTreeMap::new())
             .unwrap();
         for i in 0..40u64 {
-            let header = mcap::records::MessageHeader {
+            let header = records::MessageHeader {
                 channel_id: ch,
                 sequence: i as u32,
                 log_time: 1_000 + i,

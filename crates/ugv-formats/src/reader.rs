@@ -47,9 +47,9 @@ pub type OwnedMessage = (u32, u64, Vec<u8>);
 /// Reads every message into memory: for tests and small logs.
 pub fn read_all(reader: &mut dyn LogReader) -> Result<(Vec<OwnedMessage>, ReadReport)> {
     let mut got = Vec::new();
-    let rep = reader.read(&crate::Filter::default(), &mut |m| {
+    let rep = reader.read(&Filter::default(), &mut |m| {
         got.push((m.connection, m.log_time_ns, m.data.into_owned()));
-        std::ops::ControlFlow::Continue(())
+        ControlFlow::Continue(())
     })?;
     Ok((got, rep))
 }

@@ -100,8 +100,11 @@ impl Fetch {
 fn thread_minor_faults() -> Option<u64> {
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: getrusage writes one `rusage` into the zeroed struct it is given.
+        // SAFETY: `rusage` is a plain C struct of integers (and `timeval`s of integers), for
+        // which all-zero bytes are a valid value.
         let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: `ru` is a live, writable `rusage` owned by this frame, and RUSAGE_THREAD only
+        // fills it with the calling thread's counters; nothing else is read or kept.
         if unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) } == 0 {
             return Some(ru.ru_minflt as u64);
         }

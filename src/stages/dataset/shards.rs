@@ -102,7 +102,7 @@ struct Open {
 }
 
 type TarSink = TarWriter<HashingWriter<BufWriter<File>>>;
-type PqWriter = polars::io::parquet::write::BatchedWriter<HashingWriter<BufWriter<File>>>;
+type PqWriter = BatchedWriter<HashingWriter<BufWriter<File>>>;
 
 /// Rows per Parquet row group: ~7 MB of pixels and ranges at 160×120, bounded memory.
 const PARQUET_GROUP_ROWS: usize = 64;

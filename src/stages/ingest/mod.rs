@@ -45,7 +45,9 @@ pub enum IngestError {
     /// File system trouble on the output side.
     #[error("{path}: {source}")]
     Io {
+        /// Output file or directory the operation was on.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },

@@ -29,7 +29,7 @@ pub fn read_file(
     allow_duplicates: bool,
 ) -> Result<Trajectory, OdometryError> {
     let bytes = std::fs::read(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
-    let bad = |e: ugv_formats::trajfile::TrajFileError| OdometryError::File {
+    let bad = |e: TrajFileError| OdometryError::File {
         path: path.to_path_buf(),
         detail: e.to_string(),
     };

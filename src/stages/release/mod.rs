@@ -77,7 +77,7 @@ pub enum ReleaseError {
     Exists(PathBuf),
     /// The release directory cannot be written (busy, not a directory).
     #[error(transparent)]
-    Output(crate::output::OutputError),
+    Output(OutputError),
     /// I/O.
     #[error("{0}: {1}")]
     Io(PathBuf, #[source] std::io::Error),

@@ -46,7 +46,7 @@ struct FailInner {
 }
 
 /// Result of one read.
-pub(crate) type R<T> = std::result::Result<T, Fail>;
+pub(crate) type R<T> = Result<T, Fail>;
 
 impl Fail {
     /// A failure at byte `offset` of the message.

@@ -526,7 +526,7 @@ mod tests {
             for len in 0..data.len() {
                 let e = c.decode(&data[..len]);
                 assert!(
-                    matches!(e, Err(crate::Error::Decode { .. })),
+                    matches!(e, Err(Error::Decode { .. })),
                     "{enc:?} prefix {len} decoded"
                 );
             }
@@ -540,7 +540,7 @@ mod tests {
         let data = w.header(0, 1, 2, "velodyne").u32(u32::MAX).done();
         let e = c.decode(&data).unwrap_err();
         match &e {
-            crate::Error::Decode {
+            Error::Decode {
                 msg_type,
                 offset,
                 detail,
