@@ -97,7 +97,10 @@ def main() -> None:
     a = ap.parse_args()
     if not BIN.exists():
         sys.exit(f"{BIN} not found: run `cargo build --release` first")
-    a.work.mkdir(parents=True, exist_ok=True)
+    # Same output names under seq/ and par/: a store's name is its drive's name, which the
+    # dataset records (and seeds its split with), so only the parent may differ.
+    for sub in ("seq", "par"):
+        (a.work / sub).mkdir(parents=True, exist_ok=True)
     n = a.pipelines
 
     drives = []
@@ -112,13 +115,13 @@ def main() -> None:
     t0 = time.perf_counter()
     for i, drive in enumerate(drives):
         with RssSampler() as s:
-            pipeline(drive, a.work / f"seq-store-{i}", a.work / f"seq-ds-{i}")
+            pipeline(drive, a.work / "seq" / f"store-{i}", a.work / "seq" / f"ds-{i}")
         seq_peak = max(seq_peak, s.peak_kb)
     seq_wall = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     with RssSampler() as s:
-        threads = [threading.Thread(target=pipeline, args=(d, a.work / f"par-store-{i}", a.work / f"par-ds-{i}"))
+        threads = [threading.Thread(target=pipeline, args=(d, a.work / "par" / f"store-{i}", a.work / "par" / f"ds-{i}"))
                    for i, d in enumerate(drives)]
         for t in threads:
             t.start()
@@ -130,7 +133,7 @@ def main() -> None:
     identical = 0
     for i in range(n):
         for kind in ("store", "ds"):
-            a_, b_ = tree_digest(a.work / f"seq-{kind}-{i}"), tree_digest(a.work / f"par-{kind}-{i}")
+            a_, b_ = tree_digest(a.work / "seq" / f"{kind}-{i}"), tree_digest(a.work / "par" / f"{kind}-{i}")
             if a_ != b_:
                 diff = sorted(k for k in set(a_) | set(b_) if a_.get(k) != b_.get(k))
                 sys.exit(f"pipeline {i}: concurrent {kind} differs from the sequential one in {diff[:5]}")

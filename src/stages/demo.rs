@@ -82,10 +82,7 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
     // The built-in recipes, written out so the user sees (and can edit) what ran.
     let recipes = out.join("pipelines");
     std::fs::create_dir_all(&recipes).with_context(|| format!("creating {}", recipes.display()))?;
-    let (corridor, campus) = (
-        for_this_build(CORRIDOR_PIPELINE),
-        for_this_build(CAMPUS_PIPELINE),
-    );
+    let (corridor, campus) = (CORRIDOR_PIPELINE.to_string(), CAMPUS_PIPELINE.to_string());
     for (n, text) in [
         ("corridor-steering.toml", corridor.as_str()),
         ("campus-environment.toml", campus.as_str()),
@@ -367,17 +364,4 @@ pub fn render(r: &DemoReport) -> String {
         Path::new(&r.out).join("demo.json").display()
     );
     s
-}
-
-/// A shipped recipe as this build can run it: without libjpeg-turbo, DCT-scaled JPEG
-/// decoding falls back to full-size decoding (the written recipe says so), so the demo
-/// runs on a fresh machine.
-fn for_this_build(recipe: &str) -> String {
-    if ugv_jpeg::turbojpeg().is_some() {
-        return recipe.to_string();
-    }
-    recipe.replace(
-        "jpeg_scaling = \"dct\"",
-        "jpeg_scaling = \"none\" # this build of ugvdata has no libjpeg-turbo",
-    )
 }

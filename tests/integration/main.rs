@@ -10,6 +10,7 @@ mod odometry;
 mod peer_written;
 mod python_readers;
 mod races;
+mod readme;
 mod release;
 mod safety;
 mod schemas;

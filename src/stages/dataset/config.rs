@@ -75,7 +75,7 @@ pub enum JpegScaling {
     /// Decode at full size (zune-jpeg, pure Rust: the same pixels on every machine), then
     /// resize: Pillow's `Image.open(f).convert("RGB").resize(size, BILINEAR)` exactly.
     None,
-    /// Decode at 1/2, 1/4 or 1/8 size in the IDCT (libjpeg-turbo), then resize what is left:
+    /// Decode at 1/2, 1/4 or 1/8 size in the IDCT (libjpeg-turbo's code, built in), then resize what is left:
     /// Pillow's `im.draft("RGB", size)` before the same resize. 4–8× cheaper per frame.
     Dct,
 }
@@ -445,12 +445,6 @@ impl DatasetConfig {
         }
         if !(c.every_s >= 0.0 && c.every_s.is_finite()) {
             return bad("camera.every_s", "a number ≥ 0");
-        }
-        if c.jpeg_scaling == JpegScaling::Dct && ugv_jpeg::turbojpeg().is_none() {
-            return bad(
-                "camera.jpeg_scaling",
-                "\"dct\" needs libjpeg-turbo, which this build of ugvdata was built without (install libturbojpeg0-dev and rebuild, or set jpeg_scaling = \"none\")",
-            );
         }
         let l = &self.lidar;
         if !(1..=36000).contains(&l.columns) {

@@ -53,39 +53,64 @@ pub enum BuildError {
     Config(String),
     /// A drive cannot serve this recipe.
     #[error("{path}: {detail}")]
-    Drive { path: PathBuf, detail: String },
+    Drive {
+        /// The drive store directory (or the stream table inside it).
+        path: PathBuf,
+        /// What the drive lacks or holds that the recipe cannot use.
+        detail: String,
+    },
     /// A drive lacks a stream the recipe needs.
     #[error("{path}: no `{role}` stream, which {needed}; the drive has: {have}")]
     MissingRole {
+        /// The drive store directory.
         path: PathBuf,
+        /// The stream role looked for (`camera`, `lidar`, `steering`, `ground_truth`).
         role: String,
+        /// What in the recipe needs it, phrased to follow "which" in the message.
         needed: String,
+        /// The drive's streams as `name (topic)`, comma-separated.
         have: String,
     },
     /// A label file is unusable.
     #[error("{path}: {detail}")]
-    Labels { path: PathBuf, detail: String },
+    Labels {
+        /// The label file.
+        path: PathBuf,
+        /// What is wrong with it.
+        detail: String,
+    },
     /// The drive store could not be read.
     #[error(transparent)]
     Store(#[from] StoreError),
     /// A camera frame could not be decoded.
     #[error("{path}: camera frame {frame} (table row {row}): {detail}")]
     Frame {
+        /// The drive store directory.
         path: PathBuf,
+        /// Position of the frame among all of the stream's frames sorted by time.
         frame: usize,
+        /// Row of the frame in the camera stream's table.
         row: usize,
+        /// The decoder's error message.
         detail: String,
     },
     /// File system trouble.
     #[error("{path}: {source}")]
     Io {
+        /// File or directory the operation was on.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
     /// Writing a Parquet shard failed.
     #[error("{path}: parquet: {detail}")]
-    Parquet { path: PathBuf, detail: String },
+    Parquet {
+        /// The Parquet file being written (a shard or the sample index).
+        path: PathBuf,
+        /// Polars' error message.
+        detail: String,
+    },
     /// No sample survived.
     #[error("no samples: {0}")]
     Empty(String),
@@ -684,13 +709,13 @@ fn inputs_hash(
 }
 
 /// The JPEG decoder whose pixels the dataset holds: part of the inputs hash and the manifest,
-/// since a different libjpeg-turbo could round the reduced IDCT differently.
+/// since another JPEG library could round the reduced IDCT differently.
 fn jpeg_decoder(cfg: &DatasetConfig) -> String {
     match cfg.camera.jpeg_scaling {
         JpegScaling::None => "zune-jpeg 0.5 (full size) + Pillow-exact BILINEAR".into(),
         JpegScaling::Dct => format!(
             "{} (DCT-scaled, Pillow draft rule) + Pillow-exact BILINEAR",
-            ugv_jpeg::turbojpeg().unwrap_or("no libjpeg-turbo")
+            ugv_jpeg::LIBRARY
         ),
     }
 }
@@ -1634,12 +1659,8 @@ mod tests {
     #[test]
     fn planned_samples_stay_small() {
         // The plan is what grows with the drive; see the note on `Planned`.
-        assert!(
-            std::mem::size_of::<Planned>() <= 72,
-            "{}",
-            std::mem::size_of::<Planned>()
-        );
-        assert_eq!(std::mem::size_of::<Corruptions>(), 16);
+        assert!(size_of::<Planned>() <= 72, "{}", size_of::<Planned>());
+        assert_eq!(size_of::<Corruptions>(), 16);
     }
 
     #[test]
