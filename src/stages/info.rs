@@ -205,7 +205,8 @@ pub fn render(i: &Info) -> String {
         if i.indexed {
             " (indexed)"
         } else {
-            " (no index: scanned)"
+            // Not "no index": a ROS1 bag whose index the chunks contradict is scanned too.
+            " (scanned, not read from an index)"
         }
     );
     if i.files.len() > 1 {

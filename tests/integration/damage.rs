@@ -79,6 +79,12 @@ fn regression_info_trusts_index_over_damaged_chunk_header() {
         let (code, out, err) = run_text(&["info", path]);
         assert_eq!(code, 3, "{tag}: {out}{err}");
         assert!(!out.contains("none found"), "{tag}: {out}");
+        // Regression: the bag has an index (contradicted by the chunk), so "no index" was wrong.
+        assert!(
+            out.contains("(scanned, not read from an index)"),
+            "{tag}: {out}"
+        );
+        assert!(!out.contains("no index"), "{tag}: {out}");
         assert!(
             out.contains(&format!("messages:    {}\n", total - in_chunk)),
             "{tag}: {out}"
