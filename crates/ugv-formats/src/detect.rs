@@ -1,7 +1,7 @@
 //! Format detection by magic bytes (never by file extension) and the one `open` entry point.
 
 use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::reader::LogReader;
@@ -9,7 +9,8 @@ use crate::types::Format;
 use crate::util::hex_prefix;
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+use crate::rosbag2::{storage_files, SQLITE_MAGIC};
+
 const LFS_MAGIC: &[u8] = b"version https://git-lfs";
 
 /// What a path holds, decided from its first bytes (or, for a directory, its contents).
@@ -115,6 +116,17 @@ fn detect_dir(dir: &Path) -> Result<Format> {
             Ok(Format::Mcap | Format::Rosbag2Mcap) => return Ok(Format::Rosbag2Mcap),
             _ => {}
         }
+        // File-mode compressed parts (`b_0.db3.zstd`): a zstd frame whose inner name says
+        // the storage; the reader checks the inner magic when it opens the part.
+        if read_head(f, 4).is_ok_and(|h| h.starts_with(crate::rosbag2::ZSTD_MAGIC)) {
+            let name = f.to_string_lossy();
+            if name.ends_with(".db3.zstd") {
+                return Ok(Format::Rosbag2Sqlite3);
+            }
+            if name.ends_with(".mcap.zstd") {
+                return Ok(Format::Rosbag2Mcap);
+            }
+        }
     }
     let found = if files.is_empty() {
         "it has no metadata.yaml and no .db3 or .mcap file".to_string()
@@ -142,34 +154,6 @@ fn detect_dir(dir: &Path) -> Result<Format> {
     })
 }
 
-/// The files of a directory in natural order (`x_2` before `x_10`).
-pub(crate) fn storage_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| Error::io(dir, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "db3" || x == "mcap"))
-        .collect();
-    files.sort_by_key(|p| natural_key(p));
-    Ok(files)
-}
-
-fn natural_key(p: &Path) -> (String, u64, String) {
-    let stem = p
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let digits: String = stem
-        .chars()
-        .rev()
-        .take_while(|c| c.is_ascii_digit())
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .collect();
-    let prefix = stem[..stem.len() - digits.len()].to_string();
-    (prefix, digits.parse().unwrap_or(0), stem)
-}
-
 /// Opens any supported log: a file, a rosbag2 directory, or its metadata.yaml.
 pub fn open(path: &Path) -> Result<Box<dyn LogReader>> {
     Ok(match detect(path)? {
@@ -185,24 +169,6 @@ pub fn open(path: &Path) -> Result<Box<dyn LogReader>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn natural_order() {
-        let mut v = vec![
-            PathBuf::from("b_10.mcap"),
-            PathBuf::from("b_2.mcap"),
-            PathBuf::from("b_0.mcap"),
-        ];
-        v.sort_by_key(|p| natural_key(p));
-        assert_eq!(
-            v,
-            vec![
-                PathBuf::from("b_0.mcap"),
-                PathBuf::from("b_2.mcap"),
-                PathBuf::from("b_10.mcap")
-            ]
-        );
-    }
 
     #[test]
     fn lfs_pointer_is_named() {

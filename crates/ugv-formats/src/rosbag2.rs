@@ -40,8 +40,30 @@ use crate::types::{
     TopicStats,
 };
 
-const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
-const ZSTD_MAGIC: &[u8] = &[0x28, 0xb5, 0x2f, 0xfd];
+/// The first bytes of every SQLite 3 database (a `.db3`).
+pub(crate) const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+
+/// The names a rosbag2 storage file may have: the storage plugins' extensions, and the same
+/// with `.zstd` for file-mode compression.
+pub(crate) const STORAGE_SUFFIXES: [&str; 4] = [".db3", ".mcap", ".db3.zstd", ".mcap.zstd"];
+
+/// The storage files of a bag directory without (usable) metadata, in natural name order
+/// (`b_2.db3` before `b_10.db3`): the one lister `detect` and `open_dir` share, so a
+/// directory is recognised exactly when it can be opened.
+pub(crate) fn storage_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let p = e.map_err(|e| Error::io(dir, e))?.path();
+        let n = p.file_name().map(|n| n.to_string_lossy().into_owned());
+        let n = n.unwrap_or_default();
+        if p.is_file() && STORAGE_SUFFIXES.iter().any(|x| n.ends_with(x)) {
+            v.push(p);
+        }
+    }
+    v.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
+    Ok(v)
+}
+pub(crate) const ZSTD_MAGIC: &[u8] = &[0x28, 0xb5, 0x2f, 0xfd];
 
 /// A topic as listed in `metadata.yaml`.
 #[derive(Debug, Clone, PartialEq)]
@@ -406,23 +428,7 @@ impl Rosbag2 {
                 .iter()
                 .map(|p| resolve_file(dir, p))
                 .collect(),
-            _ => {
-                let mut v = Vec::new();
-                for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
-                    let p = e.map_err(|e| Error::io(dir, e))?.path();
-                    let n = p.file_name().map(|n| n.to_string_lossy().into_owned());
-                    let n = n.unwrap_or_default();
-                    if p.is_file()
-                        && [".db3", ".mcap", ".db3.zstd", ".mcap.zstd"]
-                            .iter()
-                            .any(|x| n.ends_with(x))
-                    {
-                        v.push(p);
-                    }
-                }
-                v.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
-                v
-            }
+            _ => storage_files(dir)?,
         };
         if files.is_empty() {
             return Err(Error::Metadata {
@@ -1749,6 +1755,18 @@ mod tests {
         assert_eq!(read_all(&mut bag).0.len(), 20);
         assert_eq!(bag.summary().unwrap().compression.get("zstd"), Some(&1));
         drop(bag);
+        // Regression: without metadata.yaml, `detect` (the lister `ugvdata` opens through)
+        // refused a directory of `.db3.zstd` parts that `open_dir` reads; one lister now.
+        let bare = tmpdir("zstd-bare");
+        std::fs::copy(z.join("b_1.db3.zstd"), bare.join("b_1.db3.zstd")).unwrap();
+        assert_eq!(
+            crate::detect::detect(&bare).unwrap(),
+            Format::Rosbag2Sqlite3
+        );
+        let mut bag = crate::detect::open(&bare).unwrap();
+        assert_eq!(crate::reader::read_all(bag.as_mut()).unwrap().0.len(), 20);
+        drop(bag);
+        let _ = std::fs::remove_dir_all(&bare);
         // The same rows under `compression_mode: MESSAGE`: no payload is a zstd frame, so
         // every message is skipped as damage, named once per file, and nothing is delivered.
         std::fs::write(z.join("metadata.yaml"), meta.replace("FILE", "MESSAGE")).unwrap();
