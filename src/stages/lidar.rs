@@ -398,18 +398,10 @@ impl NpyWriter {
         Ok(w)
     }
 
+    /// The header for `n` scans, always [`NPY_HEADER`] bytes so `finish` can rewrite it.
     fn header(&self, n: usize) -> Vec<u8> {
         let [a, b, c] = self.inner_shape;
-        let dict =
-            format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({n}, {a}, {b}, {c}), }}");
-        let mut h = b"\x93NUMPY\x01\x00".to_vec();
-        let len = NPY_HEADER - 10;
-        h.extend_from_slice(&(len as u16).to_le_bytes());
-        let mut d = dict.into_bytes();
-        d.resize(len - 1, b' ');
-        d.push(b'\n');
-        h.extend_from_slice(&d);
-        h
+        ugv_formats::write::npy::npy_header("<f4", &[n, a, b, c], NPY_HEADER)
     }
 
     fn append(&mut self, v: &[f32]) -> Result<(), LidarStageError> {
@@ -426,6 +418,14 @@ impl NpyWriter {
         let per = self.inner_shape.iter().product::<usize>().max(1);
         let h = self.header(self.values / per);
         let path = self.path.clone();
+        if h.len() != NPY_HEADER {
+            // Only a shape with more digits than 128 bytes hold could get here; writing a
+            // longer header over the data would corrupt the file.
+            return Err(io_err(&path)(std::io::Error::other(format!(
+                "range image header for {} scans does not fit in {NPY_HEADER} bytes",
+                self.values / per
+            ))));
+        }
         self.out.flush().map_err(io_err(&path))?;
         let f = self.out.get_mut();
         f.seek(SeekFrom::Start(0)).map_err(io_err(&path))?;

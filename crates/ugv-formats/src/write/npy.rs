@@ -3,6 +3,15 @@
 /// The bytes of an `.npy` file holding `data` (already little endian, C order) with element
 /// type `descr` (`"<f4"`, `"|u1"`, ...) and `shape`.
 pub fn npy_bytes(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
+    let mut out = npy_header(descr, shape, 0);
+    out.extend_from_slice(data);
+    out
+}
+
+/// The magic, version, length and header dict of an `.npy` file, padded with spaces to the
+/// smallest multiple of 64 bytes that is at least `min_len` (numpy pads to 64; a writer that
+/// rewrites the shape at the end asks for a fixed length so the data never moves).
+pub fn npy_header(descr: &str, shape: &[usize], min_len: usize) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape_txt = match dims.len() {
         1 => format!("({},)", dims[0]),
@@ -10,15 +19,15 @@ pub fn npy_bytes(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
     };
     let mut header =
         format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_txt}, }}");
-    // Magic (6) + version (2) + length (2) + header + '\n' is padded to 64 bytes, as numpy does.
+    // Magic (6) + version (2) + length (2) + header + '\n'.
     let unpadded = 10 + header.len() + 1;
-    header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
+    let total = unpadded.max(min_len).div_ceil(64) * 64;
+    header.push_str(&" ".repeat(total - unpadded));
     header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + data.len());
+    let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
     out
 }
 
@@ -44,6 +53,12 @@ mod tests {
         assert!(h.contains("'shape': (2, 3)") && h.ends_with('\n'), "{h}");
         assert_eq!(b.len(), 10 + hlen + 24);
         assert_eq!(&b[10 + hlen..10 + hlen + 4], &1.0f32.to_le_bytes());
+        let fixed = npy_header("<f4", &[0, 2, 16, 900], 128);
+        assert_eq!(fixed.len(), 128);
+        assert_eq!(
+            fixed.len(),
+            npy_header("<f4", &[123_456, 2, 16, 900], 128).len()
+        );
         assert!(std::str::from_utf8(&npy_bytes("|u1", &[5], &[0; 5])[10..])
             .unwrap()
             .contains("(5,)"));
