@@ -155,6 +155,64 @@ pub enum ConfigError {
     },
 }
 
+/// A stage's section of a pipeline file (`[dataset]`, `[odometry]`, …) that does not parse
+/// or whose values are not allowed. Shared by the stages' configs so every section reports
+/// the same way: `[section] key: what is allowed`.
+#[derive(Debug, thiserror::Error)]
+pub enum SectionError {
+    /// The TOML does not deserialise into the section (unknown key, wrong type).
+    #[error("[{section}]: {detail}")]
+    Syntax {
+        /// The table, e.g. `dataset`.
+        section: &'static str,
+        /// The TOML deserialiser's message.
+        detail: String,
+    },
+    /// A key whose value is not allowed.
+    #[error("[{section}] {key}: {expected}")]
+    Value {
+        /// The table, e.g. `dataset` or `odometry.configurations`.
+        section: &'static str,
+        /// The key as the user wrote it (dotted for nested tables, with a name in backticks
+        /// for entries of a list or map).
+        key: String,
+        /// What is allowed, or what is wrong with the value given.
+        expected: String,
+    },
+    /// Values each allowed on their own that the stage cannot run with together.
+    #[error("[{section}] {source}")]
+    Rejected {
+        /// The table.
+        section: &'static str,
+        /// What the stage's algorithm said.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+impl SectionError {
+    /// The section's TOML did not deserialise.
+    pub fn syntax(section: &'static str, e: impl std::fmt::Display) -> Self {
+        SectionError::Syntax {
+            section,
+            detail: e.to_string().trim_end().to_string(),
+        }
+    }
+
+    /// `key` in `section` needs `expected`.
+    pub fn value(
+        section: &'static str,
+        key: impl Into<String>,
+        expected: impl Into<String>,
+    ) -> Self {
+        SectionError::Value {
+            section,
+            key: key.into(),
+            expected: expected.into(),
+        }
+    }
+}
+
 impl PipelineConfig {
     /// Loads and validates a pipeline file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -182,6 +240,25 @@ mod tests {
     fn unknown_role_names_key_and_choices() {
         let e = PipelineConfig::parse("[ingest.roles]\n\"/cam\" = \"kamera\"\n").unwrap_err();
         assert!(e.contains("kamera") && e.contains("camera"), "{e}");
+    }
+
+    #[test]
+    fn section_errors_read_as_before_they_were_types() {
+        // The messages users (and scripts grepping them) saw when these were strings.
+        assert_eq!(
+            SectionError::value("dataset", "camera.width", "1 to 4096 pixels").to_string(),
+            "[dataset] camera.width: 1 to 4096 pixels"
+        );
+        assert_eq!(
+            SectionError::syntax("odometry", "unknown field `deltaa`\n").to_string(),
+            "[odometry]: unknown field `deltaa`"
+        );
+        let e = SectionError::Rejected {
+            section: "odometry",
+            source: "process noise must be finite".into(),
+        };
+        assert_eq!(e.to_string(), "[odometry] process noise must be finite");
+        assert!(std::error::Error::source(&e).is_some());
     }
 
     #[test]

@@ -4,7 +4,10 @@
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+
 use ugv_algo::align::{Interpolation, Policy};
+
+use crate::config::SectionError;
 
 /// What triggers a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -412,18 +415,18 @@ impl Default for DatasetConfig {
 
 impl DatasetConfig {
     /// Parses and checks the `[dataset]` table; errors name the key and what is allowed.
-    pub fn from_value(v: Option<&toml::Value>) -> Result<Self, String> {
+    pub fn from_value(v: Option<&toml::Value>) -> Result<Self, SectionError> {
         let cfg: DatasetConfig = match v {
             None => DatasetConfig::default(),
             Some(v) => DatasetConfig::deserialize(v.clone())
-                .map_err(|e| format!("[dataset]: {}", e.to_string().trim_end()))?,
+                .map_err(|e| SectionError::syntax("dataset", e))?,
         };
         cfg.check()?;
         Ok(cfg)
     }
 
-    fn check(&self) -> Result<(), String> {
-        let bad = |key: &str, what: &str| Err(format!("[dataset] {key}: {what}"));
+    fn check(&self) -> Result<(), SectionError> {
+        let bad = |key: &str, what: &str| Err(SectionError::value("dataset", key, what));
         if self.inputs.is_empty() {
             return bad("inputs", "at least one of \"camera\", \"range\"");
         }
@@ -547,7 +550,7 @@ mod tests {
 
     fn parse(text: &str) -> Result<DatasetConfig, String> {
         let v: toml::Value = toml::from_str(text).unwrap();
-        DatasetConfig::from_value(v.get("dataset"))
+        DatasetConfig::from_value(v.get("dataset")).map_err(|e| e.to_string())
     }
 
     #[test]

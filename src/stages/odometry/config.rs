@@ -4,9 +4,11 @@
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+
 use ugv_algo::odometry::fusion::{FilterConfig, SensorConfig, FIELDS};
 use ugv_algo::traj::metrics::{DeltaUnit, PairRule};
 
+use crate::config::SectionError;
 use crate::stages::dataset::config::EnvironmentConfig;
 
 /// `[odometry]`.
@@ -141,18 +143,18 @@ impl Default for OdometryConfig {
 
 impl OdometryConfig {
     /// Parses and checks `[odometry]`; errors name the key and what is allowed.
-    pub fn from_value(v: Option<&toml::Value>) -> Result<Self, String> {
+    pub fn from_value(v: Option<&toml::Value>) -> Result<Self, SectionError> {
         let cfg: OdometryConfig = match v {
             None => OdometryConfig::default(),
             Some(v) => OdometryConfig::deserialize(v.clone())
-                .map_err(|e| format!("[odometry]: {}", e.to_string().trim_end()))?,
+                .map_err(|e| SectionError::syntax("odometry", e))?,
         };
         cfg.check()?;
         Ok(cfg)
     }
 
-    fn check(&self) -> Result<(), String> {
-        let bad = |key: &str, what: &str| Err(format!("[odometry] {key}: {what}"));
+    fn check(&self) -> Result<(), SectionError> {
+        let bad = |key: &str, what: &str| Err(SectionError::value("odometry", key, what));
         if !(self.delta > 0.0 && self.delta.is_finite()) {
             return bad("delta", "a number > 0");
         }
@@ -186,11 +188,10 @@ impl OdometryConfig {
         let mut names: Vec<&str> = Vec::new();
         for s in &self.sensors {
             if s.fields.len() != 15 {
-                return Err(format!(
-                    "[odometry] sensors `{}`.fields: 15 booleans ({}), got {}",
-                    s.name,
-                    FIELDS.join(" "),
-                    s.fields.len()
+                return Err(SectionError::value(
+                    "odometry",
+                    format!("sensors `{}`.fields", s.name),
+                    format!("15 booleans ({}), got {}", FIELDS.join(" "), s.fields.len()),
                 ));
             }
             if names.contains(&s.name.as_str()) {
@@ -200,32 +201,43 @@ impl OdometryConfig {
                 return bad("sensors.gate", "a number of standard deviations > 0");
             }
             names.push(&s.name);
-            self.sensor_config(s).and_then(|c| {
-                ugv_algo::odometry::fusion::replay(
-                    &[(c, &[])],
-                    &self.filter_config(),
-                    [0.0; 3],
-                    |_, _| 1.0,
-                )
-                .map(|_| ())
-                .or_else(|e| match e {
-                    ugv_algo::odometry::fusion::FusionError::Empty => Ok(()),
-                    e => Err(format!("[odometry] {e}")),
-                })
-            })?;
+            // A dry run of the replay with no measurements: what the filter rejects in the
+            // settings (not the data) surfaces here, before any drive is read.
+            match ugv_algo::odometry::fusion::replay(
+                &[(self.sensor_config(s), &[])],
+                &self.filter_config(),
+                [0.0; 3],
+                |_, _| 1.0,
+            ) {
+                Ok(_) | Err(ugv_algo::odometry::fusion::FusionError::Empty) => {}
+                Err(e) => {
+                    return Err(SectionError::Rejected {
+                        section: "odometry",
+                        source: Box::new(e),
+                    })
+                }
+            }
         }
         for (class, l) in &self.configurations {
             if class != "default" && !self.environment.classes.contains(class) {
-                return Err(format!(
-                    "[odometry.configurations] `{class}`: not one of the classes {} (or `default`)",
-                    self.environment.classes.join(", ")
+                return Err(SectionError::value(
+                    "odometry.configurations",
+                    format!("`{class}`"),
+                    format!(
+                        "not one of the classes {} (or `default`)",
+                        self.environment.classes.join(", ")
+                    ),
                 ));
             }
             if l.len() != self.sensors.len() || l.iter().any(|a| !(0.0..=1.0).contains(a)) {
-                return Err(format!(
-                    "[odometry.configurations] `{class}`: λ needs one α in [0, 1] per sensor ({}), got {:?}",
-                    names.join(", "),
-                    l
+                return Err(SectionError::value(
+                    "odometry.configurations",
+                    format!("`{class}`"),
+                    format!(
+                        "λ needs one α in [0, 1] per sensor ({}), got {:?}",
+                        names.join(", "),
+                        l
+                    ),
                 ));
             }
         }
@@ -246,23 +258,21 @@ impl OdometryConfig {
         Ok(())
     }
 
-    fn sensor_config(&self, s: &SensorSection) -> Result<SensorConfig, String> {
+    /// One sensor as the replay takes it; `check` has made sure `fields` has 15 entries.
+    fn sensor_config(&self, s: &SensorSection) -> SensorConfig {
         let mut f = [false; 15];
         f.copy_from_slice(&s.fields);
-        Ok(SensorConfig {
+        SensorConfig {
             name: s.name.clone(),
             fields: f,
             differential: s.differential,
             gate: s.gate,
-        })
+        }
     }
 
     /// The sensors as the fusion replay takes them.
     pub fn sensor_configs(&self) -> Vec<SensorConfig> {
-        self.sensors
-            .iter()
-            .map(|s| self.sensor_config(s).expect("checked"))
-            .collect()
+        self.sensors.iter().map(|s| self.sensor_config(s)).collect()
     }
 
     /// The filter settings.
@@ -303,7 +313,7 @@ mod tests {
 
     fn parse(text: &str) -> Result<OdometryConfig, String> {
         let v: toml::Value = toml::from_str(text).unwrap();
-        OdometryConfig::from_value(v.get("odometry"))
+        OdometryConfig::from_value(v.get("odometry")).map_err(|e| e.to_string())
     }
 
     #[test]
