@@ -205,11 +205,13 @@ impl Staging {
                 });
             }
         }
+        // The sweep above removed every marked staging directory of this name (we hold its
+        // lock), a dead run's with our pid included; anything still at our staging name has
+        // no marker, so it is not provably ours and `create_dir` below refuses it.
         let tmp = parent.join(sweep::staging_name(&name));
-        // Ours by name and lock (a stale one of a dead run with our pid).
-        if std::fs::symlink_metadata(&tmp).is_ok() {
-            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-        }
+        // Created before `Staging` exists: its Drop removes `tmp`, which must only ever be a
+        // directory this run made.
+        std::fs::create_dir(&tmp).map_err(io(&tmp))?;
         let key = cleanup::register(tmp.clone(), lock.path().to_path_buf());
         let mut s = Self {
             out: out.to_path_buf(),
@@ -221,7 +223,6 @@ impl Staging {
             lock: Some(lock),
             swept,
         };
-        std::fs::create_dir(&s.tmp).map_err(io(&s.tmp))?;
         s.write_marker(&s.tmp.clone())?;
         Ok(s)
     }
@@ -489,6 +490,25 @@ mod tests {
         assert!(matches!(e, OutputError::Taken(_)), "{e}");
         assert!(out.join("theirs").exists());
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn regression_an_unmarked_directory_at_the_staging_name_is_never_deleted() {
+        // `begin` once removed whatever sat at `.NAME.tmp-PID`, marker or not.
+        let d = tempfile::tempdir().unwrap();
+        let theirs = d.path().join(sweep::staging_name("drive"));
+        std::fs::create_dir(&theirs).unwrap();
+        std::fs::write(theirs.join("notes"), "mine").unwrap();
+        let e = Staging::begin(&d.path().join("drive"), kind(), false, &[]).unwrap_err();
+        assert!(matches!(e, OutputError::Io { .. }), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(theirs.join("notes")).unwrap(),
+            "mine"
+        );
+        // Marked (a dead run of ours with the same pid): swept and replaced.
+        std::fs::write(theirs.join(sweep::MARKER), "").unwrap();
+        let s = Staging::begin(&d.path().join("drive"), kind(), false, &[]).unwrap();
+        assert!(!s.dir().join("notes").exists());
     }
 
     #[test]

@@ -7,6 +7,7 @@
 use std::path::Path;
 
 /// What an atomic rename can report.
+#[derive(Debug)]
 pub enum Outcome {
     /// Done.
     Done,
@@ -93,8 +94,10 @@ mod tests {
         std::fs::create_dir(&b).unwrap();
         std::fs::write(b.join("keep"), "mine").unwrap();
         match no_replace(&a, &b).unwrap() {
-            Outcome::Conflict | Outcome::Unsupported => {}
-            Outcome::Done => panic!("replaced an existing directory"),
+            Outcome::Conflict => {}
+            // Only where renameat2 is missing; Linux (CI) has it.
+            Outcome::Unsupported if cfg!(not(target_os = "linux")) => {}
+            other => panic!("expected a conflict, got {other:?}"),
         }
         assert_eq!(std::fs::read_to_string(b.join("keep")).unwrap(), "mine");
     }
@@ -107,9 +110,12 @@ mod tests {
         std::fs::create_dir(&b).unwrap();
         std::fs::write(a.join("x"), "new").unwrap();
         std::fs::write(b.join("x"), "old").unwrap();
-        if let Outcome::Done = exchange(&a, &b).unwrap() {
-            assert_eq!(std::fs::read_to_string(b.join("x")).unwrap(), "new");
-            assert_eq!(std::fs::read_to_string(a.join("x")).unwrap(), "old");
+        let outcome = exchange(&a, &b).unwrap();
+        if cfg!(not(target_os = "linux")) && matches!(outcome, Outcome::Unsupported) {
+            return;
         }
+        assert!(matches!(outcome, Outcome::Done), "{outcome:?}");
+        assert_eq!(std::fs::read_to_string(b.join("x")).unwrap(), "new");
+        assert_eq!(std::fs::read_to_string(a.join("x")).unwrap(), "old");
     }
 }

@@ -105,22 +105,8 @@ pub fn info(path: &Path, full: bool) -> ugv_formats::Result<Info> {
         })?;
         scanned = true;
         lossy = report.lossy();
-        for d in &report.damage {
-            problems.push(format!(
-                "{}: at byte {}: {}",
-                d.path.display(),
-                d.offset,
-                d.what
-            ));
-        }
-        for d in &report.repaired {
-            problems.push(format!(
-                "{}: at byte {}: {} (recovered)",
-                d.path.display(),
-                d.offset,
-                d.what
-            ));
-        }
+        problems.extend(report.damage.iter().map(|d| d.to_string()));
+        problems.extend(report.repaired.iter().map(|d| format!("{d} (recovered)")));
         for (k, n) in &report.skipped {
             problems.push(format!("skipped {n} records: {k}"));
         }

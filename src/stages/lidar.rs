@@ -704,14 +704,7 @@ fn export_into(
                 }
             },
         })?;
-        for d in &report.damage {
-            damage.push(format!(
-                "{}: at byte {}: {}",
-                d.path.display(),
-                d.offset,
-                d.what
-            ));
-        }
+        damage.extend(report.damage.iter().map(|d| d.to_string()));
         if decode_errors > 0 {
             damage.push(format!(
                 "{decode_errors} VelodyneScan messages failed to decode"

@@ -134,6 +134,19 @@ pub struct Damage {
     pub what: String,
 }
 
+impl std::fmt::Display for Damage {
+    /// `FILE: at byte N: WHAT`, the form every command reports damage in.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: at byte {}: {}",
+            self.path.display(),
+            self.offset,
+            self.what
+        )
+    }
+}
+
 /// Per-topic statistics, from an index when one exists or from a full scan.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct TopicStats {

@@ -40,15 +40,20 @@ unsafe extern "C-unwind" fn error_exit(cinfo: &mut j::jpeg_common_struct) {
 struct Compressor {
     cinfo: j::jpeg_compress_struct,
     buf: *mut c_uchar,
+    /// `buf` is valid only once `jpeg_finish_compress` returned: while the memory
+    /// destination grows its buffer it frees the one `buf` points to and stores the new one
+    /// only in `term_destination`. After an error (only out-of-memory, for a frame of the
+    /// checked size) the buffer is leaked rather than freed twice.
+    finished: bool,
 }
 
 impl Drop for Compressor {
     fn drop(&mut self) {
         // SAFETY: cinfo was created by jpeg_create_compress; destroying it once is valid in
-        // any state, and buf is null or malloc'd by jpeg_mem_dest.
+        // any state, and after a finished compression buf is the malloc'd output buffer.
         unsafe {
             j::jpeg_destroy_compress(&mut self.cinfo);
-            if !self.buf.is_null() {
+            if self.finished && !self.buf.is_null() {
                 free(self.buf.cast());
             }
         }
@@ -82,6 +87,7 @@ pub fn encode_jpeg(
             let mut c = Box::new(Compressor {
                 cinfo: std::mem::zeroed(),
                 buf: std::ptr::null_mut(),
+                finished: false,
             });
             c.cinfo.common.err = j::jpeg_std_error(&mut err);
             (*c.cinfo.common.err).error_exit = Some(error_exit);
@@ -123,6 +129,7 @@ pub fn encode_jpeg(
                 j::jpeg_write_scanlines(&mut c.cinfo, rows[next..].as_ptr() as _, left);
             }
             j::jpeg_finish_compress(&mut c.cinfo);
+            c.finished = true;
             out.extend_from_slice(std::slice::from_raw_parts(c.buf, size as usize));
         }
     }));

@@ -580,14 +580,12 @@ fn read_all(
             return Err(e);
         }
         // Damage read around without loss: the drive is whole, but say where the file is bad.
-        problems.extend(report.repaired.iter().map(|d| {
-            format!(
-                "{}: at byte {}: {} (recovered: no data lost)",
-                d.path.display(),
-                d.offset,
-                d.what
-            )
-        }));
+        problems.extend(
+            report
+                .repaired
+                .iter()
+                .map(|d| format!("{d} (recovered: no data lost)")),
+        );
         sources.push(Source {
             path: req.inputs[si].display().to_string(),
             format: r.format().name().into(),
