@@ -119,6 +119,15 @@ fn try_once(path: &Path) -> std::io::Result<Try> {
     }
 }
 
+/// Whether a lock file is empty (just created, or its writer died before writing) or holds a
+/// holder line of ours: a file of the same name the user made is never truncated or unlinked.
+fn is_ours(mut file: &File) -> bool {
+    let mut head = [0u8; 8];
+    let n = file.read(&mut head).unwrap_or(0);
+    let _ = file.rewind();
+    n == 0 || head[..n] == b"ugvdata "[..n]
+}
+
 impl WriterLock {
     /// Takes the lock for `name` in `parent`, or says who holds it.
     pub fn acquire(parent: &Path, name: &str, command: &str) -> Result<Self, OutputError> {
@@ -133,6 +142,13 @@ impl WriterLock {
                 holder: holder_text(&path),
             }),
             Try::Locked(mut file) => {
+                if !is_ours(&file) {
+                    return Err(io(std::io::Error::other(
+                        "ugvdata keeps this output's writer lock at this name, and the file \
+                         there holds something ugvdata did not write; nothing was changed — \
+                         move it away or choose another --out",
+                    )));
+                }
                 file.set_len(0).map_err(io)?;
                 file.rewind().map_err(io)?;
                 file.write_all(holder_line(command).as_bytes())
@@ -149,7 +165,7 @@ impl WriterLock {
     pub fn try_acquire(parent: &Path, name: &str) -> Option<Self> {
         let path = lock_path(parent, name);
         match try_once(&path) {
-            Ok(Try::Locked(file)) => Some(Self {
+            Ok(Try::Locked(file)) if is_ours(&file) => Some(Self {
                 file: Some(file),
                 path,
             }),
@@ -185,6 +201,25 @@ impl Drop for WriterLock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn regression_a_users_file_at_the_lock_name_is_never_truncated_or_removed() {
+        let d = tempfile::tempdir().unwrap();
+        let mine = lock_path(d.path(), "drive");
+        std::fs::write(&mine, "my notes").unwrap();
+        let e = WriterLock::acquire(d.path(), "drive", "ingest").unwrap_err();
+        assert!(e.to_string().contains("did not write"), "{e}");
+        assert!(WriterLock::try_acquire(d.path(), "drive").is_none());
+        assert_eq!(std::fs::read_to_string(&mine).unwrap(), "my notes");
+        // A dead run's lock (its holder line) is taken over as before.
+        std::fs::write(
+            &mine,
+            "ugvdata ingest (pid 1 on host x, started at unix time 0)\n",
+        )
+        .unwrap();
+        drop(WriterLock::acquire(d.path(), "drive", "ingest").unwrap());
+        assert!(!mine.exists());
+    }
 
     #[test]
     fn a_second_acquire_is_busy_and_names_the_holder() {
