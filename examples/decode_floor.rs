@@ -73,7 +73,7 @@ fn main() -> anyhow::Result<()> {
         .flatten()
         .collect();
     let (_, cam) = drive
-        .streams_with_role("camera")
+        .streams_with_role(ugvdata::config::Role::Camera)
         .into_iter()
         .next()
         .ok_or_else(|| anyhow::anyhow!("{}: no camera stream", store.display()))?;
@@ -103,7 +103,7 @@ fn main() -> anyhow::Result<()> {
 
     // 3. every packet into scans.
     let (_, lidar) = drive
-        .streams_with_role("lidar")
+        .streams_with_role(ugvdata::config::Role::Lidar)
         .into_iter()
         .next()
         .ok_or_else(|| anyhow::anyhow!("{}: no lidar stream", store.display()))?;

@@ -74,6 +74,12 @@ impl Role {
     }
 }
 
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Which clock a stream's time axis uses downstream; both are always stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -82,6 +88,22 @@ pub enum Clock {
     Log,
     /// The message's header.stamp (sensor or driver time).
     Header,
+}
+
+impl Clock {
+    /// The snake_case name used in manifests.
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Log => "log",
+            Clock::Header => "header",
+        }
+    }
+}
+
+impl std::fmt::Display for Clock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The `[ingest]` section.
@@ -104,6 +126,18 @@ pub struct IngestConfig {
     pub keep_unknown: bool,
 }
 
+impl IngestConfig {
+    /// How readers open the inputs (the pcap ports).
+    pub fn open_options(&self) -> ugv_formats::OpenOptions {
+        ugv_formats::OpenOptions {
+            pcap: ugv_formats::pcap::PcapOptions {
+                data_port: self.lidar_data_port,
+                position_port: self.lidar_position_port,
+            },
+        }
+    }
+}
+
 impl Default for IngestConfig {
     fn default() -> Self {
         IngestConfig {
@@ -111,8 +145,8 @@ impl Default for IngestConfig {
             clock: BTreeMap::new(),
             blob_chunk_bytes: 4 << 20,
             zstd_level: 1,
-            lidar_data_port: 2368,
-            lidar_position_port: 8308,
+            lidar_data_port: ugv_formats::pcap::DEFAULT_DATA_PORT,
+            lidar_position_port: ugv_formats::pcap::DEFAULT_POSITION_PORT,
             keep_unknown: true,
         }
     }

@@ -30,9 +30,9 @@ pub struct DatasetArgs {
     /// Dataset directory to create.
     #[arg(long, short)]
     out: PathBuf,
-    /// Shard formats.
-    #[arg(long, value_enum, default_value = "both")]
-    format: dataset::shards::OutFormat,
+    #[arg(long, default_value = "both", value_parser = dataset::shards::FormatSet::parse,
+          help = dataset::shards::FormatSet::help())]
+    format: dataset::shards::FormatSet,
     /// GeoJSON regions or CSV intervals for environment labels (overrides the config's path).
     #[arg(long)]
     labels: Option<PathBuf>,

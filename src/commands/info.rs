@@ -72,7 +72,9 @@ fn render_drive(dir: &Path, m: &DriveManifest) -> String {
     for src in &m.sources {
         s += &format!(
             "source:      {} ({}, {} messages)\n",
-            src.path, src.format, src.messages
+            src.path,
+            src.format.name(),
+            src.messages
         );
     }
     s += "streams:\n";

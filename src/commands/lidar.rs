@@ -36,8 +36,14 @@ pub struct LidarArgs {
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// Scan cut azimuth in degrees (180 = behind the vehicle, so the front is never split; 0 = at the wrap).
-    #[arg(long, default_value_t = 180.0)]
+    #[arg(long, default_value_t = ugv_algo::lidar::DEFAULT_CUT_ANGLE_DEG)]
     cut_angle: f64,
+    /// UDP destination port of Velodyne data packets in a pcap/pcapng input.
+    #[arg(long, default_value_t = ugv_formats::pcap::DEFAULT_DATA_PORT)]
+    data_port: u16,
+    /// UDP destination port of Velodyne position packets in a pcap/pcapng input.
+    #[arg(long, default_value_t = ugv_formats::pcap::DEFAULT_POSITION_PORT)]
+    position_port: u16,
     /// Which point time stamps a scan.
     #[arg(long, value_enum, default_value = "end")]
     stamp: StampArg,
@@ -99,6 +105,12 @@ fn request(a: &LidarArgs) -> lidar::LidarRequest {
         raw_payloads: a.raw_payloads,
         calibration: a.calibration.clone(),
         cut_angle_deg: a.cut_angle,
+        open: ugv_formats::OpenOptions {
+            pcap: ugv_formats::pcap::PcapOptions {
+                data_port: a.data_port,
+                position_port: a.position_port,
+            },
+        },
         stamp_at: match a.stamp {
             StampArg::Start => ugv_algo::lidar::StampAt::Start,
             StampArg::Middle => ugv_algo::lidar::StampAt::Middle,

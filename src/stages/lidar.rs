@@ -55,6 +55,8 @@ pub struct LidarRequest {
     pub calibration: Option<PathBuf>,
     /// Scan cut, degrees of Velodyne azimuth (180 = behind the vehicle).
     pub cut_angle_deg: f64,
+    /// How the input is opened (the UDP ports of a pcap's Velodyne packets).
+    pub open: ugv_formats::OpenOptions,
     /// Which point time stamps a scan.
     pub stamp_at: StampAt,
     /// Range limits, metres.
@@ -509,7 +511,7 @@ impl Run<'_> {
         };
         let decoder = PacketDecoder::new(det.model, cal, options)?;
         let cfg = ScanConfig {
-            cut_azimuth_deg: self.req.cut_angle_deg,
+            cut_angle_deg: self.req.cut_angle_deg,
             stamp_at: self.req.stamp_at,
             ..ScanConfig::default()
         };
@@ -639,7 +641,7 @@ fn export_into(
             }
         }
     } else {
-        let mut reader = ugv_formats::open(&req.input)?;
+        let mut reader = ugv_formats::open_with(&req.input, &req.open)?;
         let conns = reader.connections().to_vec();
         let is_pcap = matches!(reader.format(), Format::Pcap | Format::Pcapng);
         let candidates: Vec<&ugv_formats::Connection> = conns

@@ -4,6 +4,10 @@
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
+use ugv_formats::Format;
+
+use crate::config::{Clock, Role};
+use crate::store::kind::Kind;
 
 /// Schema identifier written into every drive manifest.
 pub const DRIVE_SCHEMA: &str = "ugvdata/drive/1";
@@ -47,7 +51,7 @@ pub struct Source {
     /// The path as given on the command line.
     pub path: String,
     /// Detected container format.
-    pub format: String,
+    pub format: Format,
     /// Files of the log with size and sha256.
     pub files: Vec<SourceFile>,
     /// True when the reader had no usable index and scanned the file.
@@ -108,19 +112,19 @@ pub struct Stream {
     /// Message type as written by the log.
     pub msg_type: String,
     /// Role in the pipeline.
-    pub role: String,
-    /// `config` or `guessed`.
-    pub role_source: String,
+    pub role: Role,
+    /// Whether the pipeline config named the role or ingest guessed it.
+    pub role_source: RoleSource,
     /// Storage kind (table layout).
-    pub kind: String,
+    pub kind: Kind,
     /// Indices into `sources` (several for a topic split across files).
     pub sources: Vec<usize>,
     /// Messages.
     pub count: u64,
     /// Table rows (more than messages for packets and transforms).
     pub rows: u64,
-    /// The clock downstream stages use: `header` or `log`.
-    pub clock: String,
+    /// The clock downstream stages use.
+    pub clock: Clock,
     /// Receive-time range.
     pub log_time: Option<TimeRange>,
     /// Header-stamp range, when the type has a header.
@@ -145,6 +149,25 @@ pub struct Stream {
     pub table_sha256: String,
     /// sha256 of the blob file.
     pub blob_sha256: Option<String>,
+}
+
+/// How a stream's role was decided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RoleSource {
+    /// Named in the pipeline config.
+    Config,
+    /// Guessed from the message type and topic.
+    Guessed,
+}
+
+impl std::fmt::Display for RoleSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RoleSource::Config => "config",
+            RoleSource::Guessed => "guessed",
+        })
+    }
 }
 
 /// A topic that was not ingested.

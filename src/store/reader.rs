@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
 
+use crate::config::Role;
 use crate::store::blob::{BlobError, BlobReader, BlobRef};
 use crate::store::manifest::{DriveManifest, Stream, DRIVE_SCHEMA};
 
@@ -117,7 +118,7 @@ impl Drive {
     }
 
     /// Streams with role `role` and at least one row, by name.
-    pub fn streams_with_role(&self, role: &str) -> Vec<(&str, &Stream)> {
+    pub fn streams_with_role(&self, role: Role) -> Vec<(&str, &Stream)> {
         self.manifest
             .streams
             .iter()

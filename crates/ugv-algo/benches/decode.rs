@@ -253,7 +253,7 @@ fn setup(vd: bool) -> Setup {
         };
         let dec = PacketDecoder::new(Model::Vlp16, Calibration::vlp16(), opts).expect("decoder");
         let cfg = ScanConfig {
-            cut_azimuth_deg: 180.0,
+            cut_angle_deg: 180.0,
             granularity: CutGranularity::Packet,
             split_gap_ms: 300.0,
             ..ScanConfig::default()

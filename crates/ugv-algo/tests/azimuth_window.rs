@@ -13,7 +13,7 @@ use ugv_algo::lidar::{
 
 fn assemble(packets: &[common::Packet], dec: PacketDecoder, cut: CutGranularity) -> Vec<Scan> {
     let cfg = ScanConfig {
-        cut_azimuth_deg: 180.0,
+        cut_angle_deg: 180.0,
         granularity: cut,
         ..ScanConfig::default()
     };

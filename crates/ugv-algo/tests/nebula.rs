@@ -85,7 +85,7 @@ fn nebula_cloud(
     };
     let dec = PacketDecoder::new(Model::Vlp16, cal.clone(), opts).unwrap();
     let cfg = ScanConfig {
-        cut_azimuth_deg: 0.0,
+        cut_angle_deg: 0.0,
         granularity: CutGranularity::Block,
         time_base: TimeBase::Device,
         ..ScanConfig::default()

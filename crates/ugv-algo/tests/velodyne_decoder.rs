@@ -83,7 +83,7 @@ fn ours(packets: &[common::Packet], cut: f64, model: Model) -> Vec<Scan> {
     };
     let dec = PacketDecoder::new(model, Calibration::builtin(model), opts).unwrap();
     let cfg = ScanConfig {
-        cut_azimuth_deg: cut,
+        cut_angle_deg: cut,
         granularity: CutGranularity::Packet,
         time_base: TimeBase::Device,
         // velodyne_decoder only splits scans longer than 0.3 s.

@@ -85,7 +85,7 @@ fn veloview_vlp16_expectations() {
     };
     let dec = PacketDecoder::new(det.model, cal, opts).unwrap();
     let cfg = ScanConfig {
-        cut_azimuth_deg: 0.0,
+        cut_angle_deg: 0.0,
         granularity: CutGranularity::Block,
         ..ScanConfig::default()
     };

@@ -154,11 +154,25 @@ fn detect_dir(dir: &Path) -> Result<Format> {
     })
 }
 
+/// How to read formats that need settings the file does not carry.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct OpenOptions {
+    /// UDP ports of Velodyne packets in pcap/pcapng captures.
+    pub pcap: crate::pcap::PcapOptions,
+}
+
 /// Opens any supported log: a file, a rosbag2 directory, or its metadata.yaml.
 pub fn open(path: &Path) -> Result<Box<dyn LogReader>> {
+    open_with(path, &OpenOptions::default())
+}
+
+/// [`open`] with options.
+pub fn open_with(path: &Path, opts: &OpenOptions) -> Result<Box<dyn LogReader>> {
     Ok(match detect(path)? {
         Format::Ros1Bag => Box::new(crate::ros1bag::Ros1Bag::open(path)?),
-        Format::Pcap | Format::Pcapng => Box::new(crate::pcap::PcapFile::open(path)?),
+        Format::Pcap | Format::Pcapng => {
+            Box::new(crate::pcap::PcapFile::open_with(path, opts.pcap)?)
+        }
         Format::Mcap => Box::new(crate::mcapfile::McapFile::open(path)?),
         Format::Rosbag2Sqlite3 | Format::Rosbag2Mcap => {
             Box::new(crate::rosbag2::Rosbag2::open(path)?)

@@ -18,7 +18,7 @@ pub mod types;
 mod util;
 pub mod write;
 
-pub use detect::{detect, open};
+pub use detect::{detect, open, open_with, OpenOptions};
 pub use error::{Error, Result};
 pub use reader::{LogReader, Sink};
 pub use types::*;

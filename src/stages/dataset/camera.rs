@@ -6,6 +6,7 @@ use ugv_algo::resize::resize_bilinear;
 use super::config::{JpegScaling, StreamClock};
 use super::BuildError;
 use crate::store::blob::BlobRef;
+use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
 use crate::store::reader::Drive;
 
@@ -48,9 +49,9 @@ pub struct CameraIndex {
 impl CameraIndex {
     /// Reads the index columns of a camera stream.
     pub fn load(drive: &Drive, stream: &Stream, clock: StreamClock) -> Result<Self, BuildError> {
-        let raw = match stream.kind.as_str() {
-            "compressed_image" => false,
-            "image" => true,
+        let raw = match stream.kind {
+            Kind::CompressedImage => false,
+            Kind::Image => true,
             k => {
                 return Err(BuildError::Drive {
                     path: drive.dir.clone(),

@@ -156,7 +156,7 @@ impl Default for LidarConfig {
     fn default() -> Self {
         LidarConfig {
             stream: None,
-            cut_angle_deg: 180.0,
+            cut_angle_deg: ugv_algo::lidar::DEFAULT_CUT_ANGLE_DEG,
             cut_at: CutAt::Driver,
             clock: StreamClock::Header,
             drop_incomplete: true,
@@ -456,8 +456,8 @@ impl DatasetConfig {
         if !(l.half_fov_deg > 0.0 && l.half_fov_deg <= 180.0) {
             return bad("lidar.half_fov_deg", "more than 0 and at most 180");
         }
-        if !(0.0..360.0).contains(&l.cut_angle_deg) {
-            return bad("lidar.cut_angle_deg", "0 to 360 (exclusive)");
+        if !ugv_algo::lidar::valid_cut_angle(l.cut_angle_deg) {
+            return bad("lidar.cut_angle_deg", ugv_algo::lidar::CUT_ANGLE_RANGE);
         }
         if !l.mounting_yaw_deg.is_finite() {
             return bad("lidar.mounting_yaw_deg", "a finite number");

@@ -7,6 +7,7 @@ use ugv_algo::geo::Polygon;
 
 use super::config::{EnvironmentConfig, SteeringConfig, SteeringSource, StreamClock};
 use super::BuildError;
+use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
 use crate::store::reader::Drive;
 
@@ -33,12 +34,12 @@ pub struct Steering {
 impl Steering {
     /// Reads and maps the steering stream of a drive.
     pub fn load(drive: &Drive, stream: &Stream, cfg: &SteeringConfig) -> Result<Self, BuildError> {
-        let col = match (cfg.source, stream.kind.as_str()) {
-            (SteeringSource::Twist, "twist" | "twist_stamped") => {
+        let col = match (cfg.source, stream.kind) {
+            (SteeringSource::Twist, Kind::Twist | Kind::TwistStamped) => {
                 let (lin, ax) = cfg.field.split_once('.').unwrap_or(("angular", "z"));
                 format!("{}{}", if lin == "linear" { "v" } else { "w" }, ax)
             }
-            (SteeringSource::Scalar | SteeringSource::Pwm, "scalar") => "value".into(),
+            (SteeringSource::Scalar | SteeringSource::Pwm, Kind::Scalar) => "value".into(),
             (src, kind) => {
                 return Err(BuildError::Drive {
                     path: drive.dir.clone(),

@@ -25,8 +25,9 @@ use ugv_algo::align::{choose, Miss};
 use ugv_algo::stats::Moments;
 use ugv_formats::write::npy::npy_f32;
 
-use crate::config::{ConfigError, PipelineConfig};
+use crate::config::{ConfigError, PipelineConfig, Role};
 use crate::output::{OutputError, OutputKind, Staging};
+use crate::store::kind::Kind;
 use crate::store::reader::{Drive, StoreError};
 use camera::CameraIndex;
 use config::{
@@ -35,7 +36,7 @@ use config::{
 };
 use labels::{Intervals, Regions, Steering, Track, STEERING_CLASSES};
 use schedule::Corruption;
-use shards::{OutFormat, ParquetRow, SampleRecord, ShardEntry, SplitShards};
+use shards::{FormatSet, ParquetRow, SampleRecord, ShardEntry, SplitShards};
 
 /// Schema id of `manifest.json`.
 pub const DATASET_SCHEMA: &str = "ugvdata/dataset/1";
@@ -183,7 +184,7 @@ pub struct BuildRequest {
     /// Dataset directory.
     pub out: PathBuf,
     /// Shard formats.
-    pub format: OutFormat,
+    pub format: FormatSet,
     /// Label file (GeoJSON regions or CSV intervals), overriding the config's.
     pub labels: Option<PathBuf>,
     /// Replace an existing dataset.
@@ -395,10 +396,10 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BuildError + '_ {
 
 fn pick_stream(
     drive: &Drive,
-    role: &str,
+    role: Role,
     named: Option<&str>,
     needed: &str,
-    prefer_kind: Option<&str>,
+    prefer_kind: Option<Kind>,
 ) -> Result<String, BuildError> {
     if let Some(n) = named {
         return match drive.manifest.streams.get(n) {
@@ -428,7 +429,7 @@ fn pick_stream(
         Some((n, _)) => Ok(n.to_string()),
         None => Err(BuildError::MissingRole {
             path: drive.dir.clone(),
-            role: role.into(),
+            role: role.name().into(),
             needed: needed.into(),
             have: drive
                 .manifest
@@ -611,7 +612,7 @@ fn open_drives(
             .then(|| {
                 pick_stream(
                     &drive,
-                    "lidar",
+                    Role::Lidar,
                     cfg.lidar.stream.as_deref(),
                     "LiDAR-triggered samples and range images need",
                     None,
@@ -621,10 +622,10 @@ fn open_drives(
         let camera = if cfg.inputs.contains(&Input::Camera) {
             let n = pick_stream(
                 &drive,
-                "camera",
+                Role::Camera,
                 cfg.camera.stream.as_deref(),
                 "the camera input needs",
-                Some("compressed_image"),
+                Some(Kind::CompressedImage),
             )?;
             let idx = CameraIndex::load(&drive, &drive.manifest.streams[&n], cfg.camera.clock)?;
             Some((n, idx))
@@ -634,7 +635,7 @@ fn open_drives(
         let steering = if cfg.labels.contains(&Label::Steering) {
             let n = pick_stream(
                 &drive,
-                "steering",
+                Role::Steering,
                 cfg.steering.stream.as_deref(),
                 "steering labels need",
                 None,
@@ -650,7 +651,7 @@ fn open_drives(
         let track = if matches!(label_source, LabelSource::Regions(_)) {
             let n = pick_stream(
                 &drive,
-                "ground_truth",
+                Role::GroundTruth,
                 cfg.environment.stream.as_deref(),
                 "region labels (point-in-polygon of the ground-truth pose) need",
                 None,
@@ -695,7 +696,7 @@ fn inputs_hash(
     cfg: &DatasetConfig,
     ctxs: &[DriveCtx],
     labels: &LabelSource,
-    format: OutFormat,
+    format: FormatSet,
 ) -> String {
     let v = json!({
         "tool": env!("CARGO_PKG_VERSION"),
@@ -1303,7 +1304,7 @@ fn write_all(
             let ctx = &ctxs[di];
             let items = &plan[start..end];
             let train = ctx.split == cfg.splits.train;
-            let rows = req.format != OutFormat::Webdataset;
+            let rows = req.format.needs_row();
             let r = std::thread::scope(|inner| -> Result<bool, BuildError> {
                 let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
                 inner.spawn(move || {

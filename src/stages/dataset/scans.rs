@@ -11,6 +11,7 @@ use ugv_algo::lidar::{
 use super::config::{CutAt, LidarConfig, StreamClock};
 use super::BuildError;
 use crate::store::blob::{BlobReader, BlobRef};
+use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
 use crate::store::reader::Drive;
 
@@ -60,7 +61,7 @@ impl<'d> ScanSource<'d> {
         cfg: &LidarConfig,
         points: bool,
     ) -> Result<Self, BuildError> {
-        if !matches!(stream.kind.as_str(), "velodyne_scan" | "pcap_data") {
+        if !matches!(stream.kind, Kind::VelodyneScan | Kind::PcapData) {
             return Err(BuildError::Drive {
                 path: drive.dir.clone(),
                 detail: format!(
@@ -79,7 +80,7 @@ impl<'d> ScanSource<'d> {
             pending: VecDeque::new(),
             assembler: None,
             cfg: ScanConfig {
-                cut_azimuth_deg: cfg.cut_angle_deg,
+                cut_angle_deg: cfg.cut_angle_deg,
                 granularity: match cfg.cut_at {
                     CutAt::Driver => CutGranularity::Driver,
                     CutAt::Packet => CutGranularity::Packet,
@@ -117,7 +118,7 @@ impl<'d> ScanSource<'d> {
             return Ok(false);
         }
         let len = SLICE_ROWS.min(self.rows - self.next_row);
-        let velodyne_scan = self.stream.kind == "velodyne_scan";
+        let velodyne_scan = self.stream.kind == Kind::VelodyneScan;
         let mut cols = vec!["log_time_ns", "blob_chunk", "blob_offset", "blob_len"];
         if velodyne_scan {
             cols.push("packet_stamp_ns");

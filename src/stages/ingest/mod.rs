@@ -120,16 +120,7 @@ fn open_input(path: &Path, cfg: &IngestConfig) -> Result<Box<dyn LogReader>, Ing
 }
 
 fn open_reader(path: &Path, cfg: &IngestConfig) -> Result<Box<dyn LogReader>, IngestError> {
-    match ugv_formats::detect(path)? {
-        Format::Pcap | Format::Pcapng => Ok(Box::new(ugv_formats::pcap::PcapFile::open_with(
-            path,
-            ugv_formats::pcap::PcapOptions {
-                data_port: cfg.lidar_data_port,
-                position_port: cfg.lidar_position_port,
-            },
-        )?)),
-        _ => Ok(ugv_formats::open(path)?),
-    }
+    Ok(ugv_formats::open_with(path, &cfg.open_options())?)
 }
 
 fn kind_of(conn: &Connection) -> (Kind, Option<TypedKind>) {
@@ -588,7 +579,7 @@ fn read_all(
         );
         sources.push(Source {
             path: req.inputs[si].display().to_string(),
-            format: r.format().name().into(),
+            format: r.format(),
             files: Vec::new(),
             scanned: report.scanned,
             messages: report.messages,
@@ -665,22 +656,16 @@ fn finish_stream(
     let stream = Stream {
         topic: p.conn.topic.clone(),
         msg_type: p.conn.msg_type.clone(),
-        role: p.role.name().into(),
-        role_source: match p.role_source {
-            RoleSource::Config => "config".into(),
-            RoleSource::Guessed => "guessed".into(),
-        },
-        kind: serde_json::to_value(p.kind)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default(),
+        role: p.role,
+        role_source: p.role_source,
+        kind: p.kind,
         sources: p.sources.clone(),
         count: p.count - p.decode_errors,
         rows: p.rows,
         clock: if clock == Clock::Header && has_header {
-            "header".into()
+            Clock::Header
         } else {
-            "log".into()
+            Clock::Log
         },
         log_time: to_range(log_sum.range),
         header_stamp: if p.kind.has_header() {

@@ -2,15 +2,7 @@
 
 use crate::config::Role;
 
-/// How a stream's role was decided.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RoleSource {
-    /// Named in the pipeline config.
-    Config,
-    /// Guessed from the message type and topic.
-    Guessed,
-}
+pub use crate::store::manifest::RoleSource;
 
 /// Guesses a role from a canonical `pkg/Type` name and the topic.
 pub fn guess(msg_type: &str, topic: &str) -> Role {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use ugv_algo::odometry::fusion::{FilterConfig, SensorConfig, FIELDS};
 use ugv_algo::traj::metrics::{DeltaUnit, PairRule};
 
-use crate::config::SectionError;
+use crate::config::{Role, SectionError};
 use crate::stages::dataset::config::EnvironmentConfig;
 
 /// `[odometry]`.
@@ -28,7 +28,7 @@ pub struct OdometryConfig {
     /// `nearest` or `interpolate`.
     pub association: String,
     /// Role of the ground-truth stream.
-    pub reference: String,
+    pub reference: Role,
     /// The EKF.
     pub filter: FilterSection,
     /// Odometry sources, in λ order.
@@ -62,7 +62,7 @@ pub struct SensorSection {
     /// Name used in λ, reports and file names.
     pub name: String,
     /// Drive-store role of the Odometry stream.
-    pub role: String,
+    pub role: Role,
     /// robot_localization's 15 booleans: x y z roll pitch yaw vx vy vz vroll vpitch vyaw ax ay az.
     pub fields: Vec<bool>,
     /// Successive poses become velocities.
@@ -115,19 +115,19 @@ impl Default for OdometryConfig {
             rel_tol: 0.1,
             t_max_diff_ms: 10.0,
             association: "nearest".into(),
-            reference: "ground_truth".into(),
+            reference: Role::GroundTruth,
             filter: FilterSection::default(),
             sensors: vec![
                 SensorSection {
                     name: "wheel".into(),
-                    role: "wheel_odom".into(),
+                    role: Role::WheelOdom,
                     fields: twist_fields(),
                     differential: false,
                     gate: None,
                 },
                 SensorSection {
                     name: "vo".into(),
-                    role: "visual_odom".into(),
+                    role: Role::VisualOdom,
                     fields: twist_fields(),
                     differential: false,
                     gate: None,

@@ -18,17 +18,14 @@ use super::report;
 use super::standalone::{metrics, ApeStats, RpeStats};
 use super::trajio::{read_odometry, read_pose_stream, tum_of};
 use super::OdometryError;
-use crate::config::PipelineConfig;
+use crate::config::{PipelineConfig, Role};
 use crate::output::{OutputKind, Staging};
 use crate::stages::dataset::config::EnvironmentSource;
 use crate::stages::dataset::labels::{label_path, Intervals, Regions, Track};
 use crate::stages::dataset::DriveSpec;
 use crate::store::reader::Drive;
 
-/// Filter bookkeeping per sensor name.
-type Counts = BTreeMap<String, SensorCounts>;
-/// Runs the filter with an α(t, sensor) function.
-type Runner<'a> = dyn Fn(&dyn Fn(f64, usize) -> f64) -> Result<Fused, OdometryError> + 'a;
+use super::methods::{Estimate, MethodInput, Runner, METHODS};
 
 /// Schema id of `report.json`.
 pub const SCHEMA: &str = "ugvdata/odometry-report/1";
@@ -212,7 +209,7 @@ fn read_predictions(
 }
 
 /// Drops height and tilt: the planar filter is scored in the plane (evo's `--project_to_plane xy`).
-fn project_xy(t: &Trajectory) -> Trajectory {
+pub(super) fn project_xy(t: &Trajectory) -> Trajectory {
     Trajectory {
         stamps: t.stamps.clone(),
         poses: t
@@ -224,7 +221,7 @@ fn project_xy(t: &Trajectory) -> Trajectory {
     }
 }
 
-fn fused_traj(f: &Fused) -> Trajectory {
+pub(super) fn fused_traj(f: &Fused) -> Trajectory {
     Trajectory {
         stamps: f.stamps.clone(),
         poses: f
@@ -357,7 +354,7 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
     })
 }
 
-fn missing_role(drive: &Drive, role: &str, needed: &str) -> OdometryError {
+fn missing_role(drive: &Drive, role: Role, needed: &str) -> OdometryError {
     OdometryError::Config(format!(
         "{}: no `{role}` stream, which {needed}; the drive has: {}",
         drive.dir.display(),
@@ -384,13 +381,13 @@ fn evaluate_drive(
     let drive = Drive::open(&spec.dir)?;
     let name = drive_name(&spec.dir);
     let gt_stream = drive
-        .streams_with_role(&cfg.reference)
+        .streams_with_role(cfg.reference)
         .first()
         .map(|(_, s)| (*s).clone())
         .ok_or_else(|| {
             missing_role(
                 &drive,
-                &cfg.reference,
+                cfg.reference,
                 "is the reference every method is scored against",
             )
         })?;
@@ -407,10 +404,10 @@ fn evaluate_drive(
     let mut sources: Vec<(Trajectory, Vec<OdomSample>)> = Vec::new();
     for s in &cfg.sensors {
         let st = drive
-            .streams_with_role(&s.role)
+            .streams_with_role(s.role)
             .first()
             .map(|(_, s)| (*s).clone())
-            .ok_or_else(|| missing_role(&drive, &s.role, &format!("sensor `{}` reads", s.name)))?;
+            .ok_or_else(|| missing_role(&drive, s.role, &format!("sensor `{}` reads", s.name)))?;
         sources.push(read_odometry(&drive, &st)?);
     }
     let env = &cfg.environment;
@@ -471,32 +468,28 @@ fn evaluate_drive(
             None => default_l.clone(),
         }
     };
-    let mut trajs: Vec<(String, Trajectory, Option<Counts>)> = Vec::new();
-    for (s, (traj, _)) in cfg.sensors.iter().zip(&sources) {
-        trajs.push((s.name.clone(), project_xy(traj), None));
-    }
-    let counts = |f: &Fused| {
-        Some(
-            cfg.sensors
-                .iter()
-                .map(|s| s.name.clone())
-                .zip(f.counts.iter().cloned())
-                .collect(),
-        )
-    };
-    let rigid = run(&|_, _| 1.0)?;
-    trajs.push(("rigid_ekf".into(), fused_traj(&rigid), counts(&rigid)));
     let has_classes = !matches!(classes, Classes::None) && !cfg.configurations.is_empty();
-    if has_classes {
-        let easf = run(&|t, k| lambda_at(t)[k])?;
-        trajs.push(("easf".into(), fused_traj(&easf), counts(&easf)));
+    let input = MethodInput {
+        cfg,
+        sources: &sources,
+        run: &run,
+        lambda_at: if has_classes { Some(&lambda_at) } else { None },
+    };
+    let mut trajs = Vec::new();
+    for m in METHODS {
+        trajs.extend(m.estimate(&input)?);
     }
     let ctx = |what: &str, e| OdometryError::Metric {
         what: format!("{}: {what} against {}", spec.dir.display(), cfg.reference),
         source: e,
     };
     let mut methods = Vec::new();
-    for (mname, traj, sensors) in trajs {
+    for Estimate {
+        name: mname,
+        traj,
+        counts: sensors,
+    } in trajs
+    {
         let a = associate(&gt, &traj, t_max_diff, 0.0, sync, false).map_err(|e| ctx(&mname, e))?;
         let (rpe_s, ape_s, errs, _) =
             metrics(&a.reference, &a.estimate, rule, false, Alignment::Se3)

@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod drive;
+pub mod methods;
 pub mod plot;
 pub mod quality;
 pub mod report;

@@ -157,7 +157,7 @@ pub fn evaluate(
 ) -> Result<BTreeMap<String, Direction>, OdometryError> {
     let lidar = LidarConfig::default();
     let stream = drive
-        .streams_with_role("lidar")
+        .streams_with_role(crate::config::Role::Lidar)
         .first()
         .map(|(_, s)| (*s).clone())
         .ok_or_else(|| {

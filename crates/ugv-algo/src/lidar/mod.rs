@@ -26,7 +26,8 @@ pub use packet::{
 };
 pub use range_image::{CellRule, RangeImage, RangeImageConfig, RangeImager};
 pub use scan::{
-    AssemblerStats, CutGranularity, Scan, ScanAssembler, ScanConfig, ScanMeta, StampAt, TimeBase,
+    valid_cut_angle, AssemblerStats, CutGranularity, Scan, ScanAssembler, ScanConfig, ScanMeta,
+    StampAt, TimeBase, CUT_ANGLE_RANGE, DEFAULT_CUT_ANGLE_DEG,
 };
 pub use time::{
     parse_position_packet, ClockResolver, ClockStats, ClockSummary, Gprmc, PositionPacket,

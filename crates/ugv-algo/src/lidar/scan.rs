@@ -63,11 +63,22 @@ pub enum TimeBase {
     Host,
 }
 
+/// The default scan cut: 180° is behind the vehicle, so the front is never split.
+pub const DEFAULT_CUT_ANGLE_DEG: f64 = 180.0;
+
+/// The values a cut angle may take, as error messages state them.
+pub const CUT_ANGLE_RANGE: &str = "0 to 360 (exclusive)";
+
+/// The one check of a cut angle (degrees clockwise from forward), wherever it is configured.
+pub fn valid_cut_angle(deg: f64) -> bool {
+    (0.0..360.0).contains(&deg)
+}
+
 /// Scan assembly settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScanConfig {
-    /// Cut azimuth, degrees clockwise from forward (Velodyne convention).
-    pub cut_azimuth_deg: f64,
+    /// Cut angle, degrees clockwise from forward (Velodyne convention), [0, 360).
+    pub cut_angle_deg: f64,
     /// Block- or packet-level cuts.
     pub granularity: CutGranularity,
     /// Which point time stamps the scan.
@@ -83,7 +94,7 @@ pub struct ScanConfig {
 impl Default for ScanConfig {
     fn default() -> Self {
         ScanConfig {
-            cut_azimuth_deg: 180.0,
+            cut_angle_deg: DEFAULT_CUT_ANGLE_DEG,
             granularity: CutGranularity::Block,
             stamp_at: StampAt::End,
             time_base: TimeBase::Device,
@@ -274,11 +285,11 @@ pub struct ScanAssembler {
 impl ScanAssembler {
     /// An assembler decoding with `decoder`.
     pub fn new(decoder: PacketDecoder, cfg: ScanConfig) -> Result<Self> {
-        if !cfg.cut_azimuth_deg.is_finite() {
+        if !valid_cut_angle(cfg.cut_angle_deg) {
             return Err(LidarError::Config {
-                key: "cut_azimuth_deg",
-                value: cfg.cut_azimuth_deg.to_string(),
-                what: "a finite angle in degrees",
+                key: "cut_angle_deg",
+                value: cfg.cut_angle_deg.to_string(),
+                what: CUT_ANGLE_RANGE,
             });
         }
         let bad = |v: f64, min: f64| v.is_nan() || v < min;
@@ -289,7 +300,8 @@ impl ScanAssembler {
                 what: "gap_tolerance >= 1 and split_gap_ms > 0",
             });
         }
-        let cut = ((cfg.cut_azimuth_deg.rem_euclid(360.0) * 100.0).round() as i64 % 36000) as u16;
+        // Hundredths of a degree, as packets carry azimuths; 359.996 rounds to 0.
+        let cut = ((cfg.cut_angle_deg * 100.0).round() as i64 % 36000) as u16;
         Ok(ScanAssembler {
             decoder,
             cfg,
@@ -576,6 +588,24 @@ mod tests {
     }
 
     #[test]
+    fn cut_angles_outside_0_to_360_are_refused_with_the_range() {
+        for bad in [-90.0, 360.0, f64::NAN, f64::INFINITY] {
+            let cfg = ScanConfig {
+                cut_angle_deg: bad,
+                ..ScanConfig::default()
+            };
+            let e = ScanAssembler::new(PacketDecoder::builtin(Model::Vlp16), cfg)
+                .err()
+                .expect("refused");
+            assert!(e.to_string().contains(CUT_ANGLE_RANGE), "{bad}: {e}");
+        }
+        for good in [0.0, 180.0, 359.99] {
+            assert!(valid_cut_angle(good));
+        }
+        assert_eq!(ScanConfig::default().cut_angle_deg, DEFAULT_CUT_ANGLE_DEG);
+    }
+
+    #[test]
     fn block_cut_at_180() {
         // 75 packets per turn; start at 100°, run 3 turns.
         let scans = run(ScanConfig::default(), &stream(225, 10_000), &[]);
@@ -604,7 +634,7 @@ mod tests {
     fn packet_cut_and_missing() {
         let cfg = ScanConfig {
             granularity: CutGranularity::Packet,
-            cut_azimuth_deg: 0.0,
+            cut_angle_deg: 0.0,
             ..ScanConfig::default()
         };
         let scans = run(cfg, &stream(225, 10_000), &[100, 101, 102]);

@@ -1,59 +1,15 @@
-//! Shard writers: WebDataset tar and Parquet shards of one split, rolled over by size, with
-//! the same samples in `<split>-NNNNNN.tar` and `<split>-NNNNNN.parquet`.
+//! Parquet shards: the sample's labels, times and raw pixels as columns, zstd level 1, in row
+//! groups of [`PARQUET_GROUP_ROWS`] so memory stays bounded.
 
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use polars::prelude::*;
-use serde::Serialize;
-use ugv_formats::write::tar::TarWriter;
 
-use super::BuildError;
+use super::{io, SampleRecord, ShardFormat, ShardWriter};
 use crate::hash::{HashHandle, HashingWriter};
-
-/// Which shard formats to write.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum OutFormat {
-    /// WebDataset tar shards.
-    Webdataset,
-    /// Parquet shards.
-    Parquet,
-    /// Both, with the same samples per shard number.
-    Both,
-}
-
-/// A finished shard file, as the manifest lists it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct ShardEntry {
-    /// File name, relative to the dataset directory.
-    pub path: String,
-    /// `webdataset` or `parquet`.
-    pub format: &'static str,
-    /// Split.
-    pub split: String,
-    /// Samples in the shard.
-    pub samples: usize,
-    /// File size.
-    pub bytes: u64,
-    /// sha256 of the file.
-    pub sha256: String,
-    /// First and last sample key.
-    pub first_key: String,
-    /// Last sample key.
-    pub last_key: String,
-}
-
-/// Everything a sample contributes to a shard.
-pub struct SampleRecord {
-    /// Sample key (no dots).
-    pub key: String,
-    /// Tar members after the key: (extension, bytes), e.g. ("rgb.png", ...).
-    pub members: Vec<(&'static str, Vec<u8>)>,
-    /// The row of the Parquet shard.
-    pub row: ParquetRow,
-}
+use crate::stages::dataset::BuildError;
 
 /// One Parquet row.
 #[derive(Debug, Clone, Default)]
@@ -90,197 +46,103 @@ pub struct ParquetRow {
     pub range: Option<Vec<u8>>,
 }
 
-struct Open {
-    n: usize,
-    samples: usize,
-    payload: u64,
-    first_key: String,
-    last_key: String,
-    tar: Option<(TarSink, HashHandle, PathBuf)>,
-    rows: Vec<ParquetRow>,
-    pq: Option<(PqWriter, HashHandle, PathBuf)>,
-}
-
-type TarSink = TarWriter<HashingWriter<BufWriter<File>>>;
-type PqWriter = BatchedWriter<HashingWriter<BufWriter<File>>>;
-
 /// Rows per Parquet row group: ~7 MB of pixels and ranges at 160×120, bounded memory.
 const PARQUET_GROUP_ROWS: usize = 64;
 
-/// Writes the shards of one split.
-pub struct SplitShards {
-    dir: PathBuf,
-    split: String,
-    format: OutFormat,
-    target_bytes: u64,
-    max_samples: usize,
-    open: Option<Open>,
-    next: usize,
-    /// Finished shards.
-    pub done: Vec<ShardEntry>,
-}
+/// The Parquet format.
+pub struct Parquet;
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> BuildError + '_ {
-    move |source| BuildError::Io {
-        path: path.to_path_buf(),
-        source,
+impl ShardFormat for Parquet {
+    fn name(&self) -> &'static str {
+        "parquet"
     }
-}
 
-impl SplitShards {
-    /// Shards of `split` in `dir`.
-    pub fn new(
-        dir: &Path,
-        split: &str,
-        format: OutFormat,
-        target_bytes: u64,
-        max_samples: usize,
-    ) -> Self {
-        SplitShards {
-            dir: dir.to_path_buf(),
+    fn extension(&self) -> &'static str {
+        "parquet"
+    }
+
+    fn help(&self) -> &'static str {
+        "one row per sample with raw rgb and range columns"
+    }
+
+    fn needs_row(&self) -> bool {
+        true
+    }
+
+    fn create(&self, path: &Path, split: &str) -> Result<Box<dyn ShardWriter>, BuildError> {
+        // The file is created at the first row group, as before shards were sinks.
+        Ok(Box::new(ParquetShard {
+            path: path.to_path_buf(),
             split: split.to_string(),
-            format,
-            target_bytes,
-            max_samples,
-            open: None,
-            next: 0,
-            done: Vec::new(),
-        }
-    }
-
-    fn name(&self, n: usize, ext: &str) -> String {
-        shard_name(&self.split, n, ext)
-    }
-
-    /// Adds a sample, closing the current shard first when it is full.
-    pub fn push(&mut self, rec: SampleRecord) -> Result<(), BuildError> {
-        if let Some(o) = &self.open {
-            if o.payload >= self.target_bytes
-                || (self.max_samples > 0 && o.samples >= self.max_samples)
-            {
-                self.close()?;
-            }
-        }
-        if self.open.is_none() {
-            let n = self.next;
-            self.next += 1;
-            let tar = if self.format != OutFormat::Parquet {
-                let path = self.dir.join(self.name(n, "tar"));
-                let f = File::create(&path).map_err(io(&path))?;
-                let (w, h) = HashingWriter::new(BufWriter::with_capacity(1 << 20, f));
-                Some((TarWriter::new(w), h, path))
-            } else {
-                None
-            };
-            self.open = Some(Open {
-                n,
-                samples: 0,
-                payload: 0,
-                first_key: rec.key.clone(),
-                last_key: String::new(),
-                tar,
-                rows: Vec::new(),
-                pq: None,
-            });
-        }
-        let o = self.open.as_mut().expect("opened above");
-        for (ext, bytes) in &rec.members {
-            o.payload += TarWriter::<Vec<u8>>::member_size(bytes.len());
-            if let Some((t, _, path)) = o.tar.as_mut() {
-                t.append(&format!("{}.{ext}", rec.key), bytes)
-                    .map_err(io(path))?;
-            }
-        }
-        o.samples += 1;
-        o.last_key = rec.key;
-        if self.format != OutFormat::Webdataset {
-            o.rows.push(rec.row);
-            if o.rows.len() >= PARQUET_GROUP_ROWS {
-                let path = self.dir.join(shard_name(&self.split, o.n, "parquet"));
-                flush_rows(o, &path, &self.split)?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Closes the open shard.
-    pub fn close(&mut self) -> Result<(), BuildError> {
-        let Some(mut o) = self.open.take() else {
-            return Ok(());
-        };
-        if let Some((t, h, path)) = o.tar.take() {
-            t.finish().map_err(io(&path))?;
-            let (bytes, sha256) = h.finish();
-            self.done.push(ShardEntry {
-                path: self.name(o.n, "tar"),
-                format: "webdataset",
-                split: self.split.clone(),
-                samples: o.samples,
-                bytes,
-                sha256,
-                first_key: o.first_key.clone(),
-                last_key: o.last_key.clone(),
-            });
-        }
-        if self.format != OutFormat::Webdataset {
-            let path = self.dir.join(self.name(o.n, "parquet"));
-            flush_rows(&mut o, &path, &self.split)?;
-            let (w, h, _) = o.pq.take().expect("a shard holds at least one sample");
-            w.finish().map_err(|e| BuildError::Parquet {
-                path: path.clone(),
-                detail: e.to_string(),
-            })?;
-            drop(w);
-            let (bytes, sha256) = h.finish();
-            self.done.push(ShardEntry {
-                path: self.name(o.n, "parquet"),
-                format: "parquet",
-                split: self.split.clone(),
-                samples: o.samples,
-                bytes,
-                sha256,
-                first_key: o.first_key,
-                last_key: o.last_key,
-            });
-        }
-        Ok(())
+            rows: Vec::new(),
+            writer: None,
+        }))
     }
 }
 
-fn shard_name(split: &str, n: usize, ext: &str) -> String {
-    format!("{split}-{n:06}.{ext}")
+type PqWriter = BatchedWriter<HashingWriter<BufWriter<File>>>;
+
+struct ParquetShard {
+    path: PathBuf,
+    split: String,
+    rows: Vec<ParquetRow>,
+    writer: Option<(PqWriter, HashHandle)>,
 }
 
-fn flush_rows(o: &mut Open, path: &Path, split: &str) -> Result<(), BuildError> {
-    if o.rows.is_empty() {
-        return Ok(());
-    }
-    let pe = |e: PolarsError| BuildError::Parquet {
+fn pe(path: &Path) -> impl Fn(PolarsError) -> BuildError + '_ {
+    move |e| BuildError::Parquet {
         path: path.to_path_buf(),
         detail: e.to_string(),
-    };
-    let df = frame(&o.rows, split).map_err(pe)?;
-    o.rows.clear();
-    if o.pq.is_none() {
-        let f = File::create(path).map_err(io(path))?;
-        let (w, h) = HashingWriter::new(BufWriter::with_capacity(1 << 20, f));
-        // Level 1: pixels and ranges barely compress further at higher levels, and this runs
-        // on the writing thread.
-        let writer = ParquetWriter::new(w)
-            .with_compression(ParquetCompression::Zstd(
-                polars_parquet::write::ZstdLevel::try_new(1).ok(),
-            ))
-            .set_parallel(false)
-            .batched(df.schema())
-            .map_err(pe)?;
-        o.pq = Some((writer, h, path.to_path_buf()));
     }
-    o.pq.as_mut()
-        .expect("created above")
-        .0
-        .write_batch(&df)
-        .map_err(pe)?;
-    Ok(())
+}
+
+impl ParquetShard {
+    fn flush_rows(&mut self) -> Result<(), BuildError> {
+        if self.rows.is_empty() {
+            return Ok(());
+        }
+        let df = frame(&self.rows, &self.split).map_err(pe(&self.path))?;
+        self.rows.clear();
+        let writer = match &mut self.writer {
+            Some((w, _)) => w,
+            None => {
+                let f = File::create(&self.path).map_err(io(&self.path))?;
+                let (w, h) = HashingWriter::new(BufWriter::with_capacity(1 << 20, f));
+                // Level 1: pixels and ranges barely compress further at higher levels, and
+                // this runs on the writing thread.
+                let writer = ParquetWriter::new(w)
+                    .with_compression(ParquetCompression::Zstd(
+                        polars_parquet::write::ZstdLevel::try_new(1).ok(),
+                    ))
+                    .set_parallel(false)
+                    .batched(df.schema())
+                    .map_err(pe(&self.path))?;
+                &mut self.writer.insert((writer, h)).0
+            }
+        };
+        writer.write_batch(&df).map_err(pe(&self.path))
+    }
+}
+
+impl ShardWriter for ParquetShard {
+    fn push(&mut self, rec: &SampleRecord) -> Result<(), BuildError> {
+        self.rows.push(rec.row.clone());
+        if self.rows.len() >= PARQUET_GROUP_ROWS {
+            self.flush_rows()?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<(u64, String), BuildError> {
+        self.flush_rows()?;
+        let (w, h) = self
+            .writer
+            .take()
+            .expect("a shard holds at least one sample");
+        w.finish().map_err(pe(&self.path))?;
+        drop(w);
+        Ok(h.finish())
+    }
 }
 
 /// The Parquet columns of a batch of rows (names and types: docs/dataset.md).
