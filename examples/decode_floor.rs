@@ -15,9 +15,9 @@ use std::time::Instant;
 
 use polars::prelude::*;
 use rayon::prelude::*;
+use ugvdata::config::dataset::{DatasetConfig, JpegScaling};
+use ugvdata::shared::scans::ScanSource;
 use ugvdata::stages::dataset::camera::{self, CameraIndex, FrameKind};
-use ugvdata::stages::dataset::config::{DatasetConfig, JpegScaling};
-use ugvdata::stages::dataset::scans::ScanSource;
 use ugvdata::store::reader::Drive;
 
 fn main() -> anyhow::Result<()> {

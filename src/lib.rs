@@ -5,8 +5,10 @@
 //! parsing and payload decoding live in the `ugv-formats` crate.
 
 pub mod config;
+pub mod dataset_manifest;
 pub mod hash;
 pub mod output;
+pub mod shared;
 pub mod stages;
 pub mod store;
 

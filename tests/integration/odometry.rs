@@ -577,7 +577,8 @@ fn drive_form_names_what_is_missing() {
     let d = tempdir();
     let (_, store) = campus(d.path(), "training", "20");
     let bad = d.path().join("bad.toml");
-    std::fs::write(&bad, "[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"lidar_odom\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n").unwrap();
+    let sensor = |role: &str| format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n");
+    std::fs::write(&bad, sensor("gnss")).unwrap();
     let (code, _, e) = run_text(&[
         "evaluate-odometry",
         "--pipeline",
@@ -589,8 +590,25 @@ fn drive_form_names_what_is_missing() {
     ]);
     assert_eq!(code, 1);
     assert!(
-        e.contains("no `lidar_odom` stream, which sensor `lidar_odom` reads; the drive has:")
+        e.contains("no `gnss` stream, which sensor `lidar_odom` reads; the drive has:")
             && e.contains("/wheel/odom"),
+        "{e}"
+    );
+    // A role no drive can have is a config error naming the key and the roles there are.
+    std::fs::write(&bad, sensor("lidar_odom")).unwrap();
+    let (code, _, e) = run_text(&[
+        "evaluate-odometry",
+        "--pipeline",
+        s(&bad),
+        "--drives",
+        s(&store),
+        "--out",
+        s(&d.path().join("r")),
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        e.contains("unknown variant `lidar_odom`, expected one of `camera`")
+            && e.contains("in `sensors.role`"),
         "{e}"
     );
     assert!(!d.path().join("r").exists());

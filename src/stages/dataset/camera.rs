@@ -5,6 +5,7 @@ use ugv_algo::resize::resize_bilinear;
 
 use super::config::{JpegScaling, StreamClock};
 use super::BuildError;
+use crate::shared::DataError;
 use crate::store::blob::BlobRef;
 use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
@@ -53,13 +54,13 @@ impl CameraIndex {
             Kind::CompressedImage => false,
             Kind::Image => true,
             k => {
-                return Err(BuildError::Drive {
+                return Err(BuildError::Data(DataError::Drive {
                     path: drive.dir.clone(),
                     detail: format!(
                         "camera stream `{}` holds {k} rows; expected Image or CompressedImage",
                         stream.topic
                     ),
-                })
+                }))
             }
         };
         let mut cols = vec![
@@ -105,13 +106,13 @@ impl CameraIndex {
                     layouts.len() - 1
                 }
                 None => {
-                    return Err(BuildError::Drive {
+                    return Err(BuildError::Data(DataError::Drive {
                         path: drive.dir.clone(),
                         detail: format!(
                             "camera stream `{}` changes its image layout more than 65,535 times",
                             stream.topic
                         ),
-                    })
+                    }))
                 }
             };
             layout.push(k as u16);

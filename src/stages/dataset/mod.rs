@@ -9,9 +9,8 @@
 //! is written to a temporary directory that is renamed into place when complete.
 
 pub mod camera;
-pub mod config;
-pub mod labels;
-pub mod scans;
+/// The `[dataset]` section (defined with the other configs, which odometry reads too).
+pub use crate::config::dataset as config;
 pub mod schedule;
 pub mod shards;
 
@@ -26,7 +25,14 @@ use ugv_algo::stats::Moments;
 use ugv_formats::write::npy::npy_f32;
 
 use crate::config::{ConfigError, PipelineConfig, Role};
+use crate::dataset_manifest::{
+    self, Balance, BalanceReport, ChannelStats, DatasetManifest, DriveEntry, EvaluationVariant,
+    FailureSchedule, Normalisation, PipelineEntry, SampleFormat, SampleIndex, Skew, SourceEntry,
+    SplitEntry, Tool,
+};
 use crate::output::{OutputError, OutputKind, Staging};
+use crate::shared::labels::{self, Intervals, Regions, Steering, Track, STEERING_CLASSES};
+use crate::shared::{scans, DataError};
 use crate::store::kind::Kind;
 use crate::store::reader::{Drive, StoreError};
 use camera::CameraIndex;
@@ -34,12 +40,11 @@ use config::{
     DatasetConfig, EnvironmentSource, Input, JpegScaling, Label, RangeFormat, Rebalance, SplitBy,
     Trigger,
 };
-use labels::{Intervals, Regions, Steering, Track, STEERING_CLASSES};
 use schedule::Corruption;
 use shards::{FormatSet, ParquetRow, SampleRecord, ShardEntry, SplitShards};
 
 /// Schema id of `manifest.json`.
-pub const DATASET_SCHEMA: &str = "ugvdata/dataset/1";
+pub use crate::dataset_manifest::DATASET_SCHEMA;
 /// Samples decoded per parallel batch.
 const BATCH: usize = 16;
 
@@ -52,14 +57,6 @@ pub enum BuildError {
     /// A `[dataset]` value is invalid (the message names the key and what is allowed).
     #[error("{0}")]
     Config(String),
-    /// A drive cannot serve this recipe.
-    #[error("{path}: {detail}")]
-    Drive {
-        /// The drive store directory (or the stream table inside it).
-        path: PathBuf,
-        /// What the drive lacks or holds that the recipe cannot use.
-        detail: String,
-    },
     /// A drive lacks a stream the recipe needs.
     #[error("{path}: no `{role}` stream, which {needed}; the drive has: {have}")]
     MissingRole {
@@ -71,14 +68,6 @@ pub enum BuildError {
         needed: String,
         /// The drive's streams as `name (topic)`, comma-separated.
         have: String,
-    },
-    /// A label file is unusable.
-    #[error("{path}: {detail}")]
-    Labels {
-        /// The label file.
-        path: PathBuf,
-        /// What is wrong with it.
-        detail: String,
     },
     /// The drive store could not be read.
     #[error(transparent)]
@@ -121,6 +110,9 @@ pub enum BuildError {
     /// The output cannot be written (busy, not replaceable, not a directory).
     #[error(transparent)]
     Output(OutputError),
+    /// A drive cannot serve this recipe, or its labels or scans cannot be read.
+    #[error(transparent)]
+    Data(#[from] DataError),
 }
 
 impl From<OutputError> for BuildError {
@@ -149,30 +141,7 @@ impl From<crate::store::blob::BlobError> for BuildError {
     }
 }
 
-/// A drive on the command line: its store directory and optional route tag (`DIR@ROUTE`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct DriveSpec {
-    /// The drive store.
-    pub dir: PathBuf,
-    /// Route tag for `splits.by = "route"`.
-    pub route: Option<String>,
-}
-
-impl DriveSpec {
-    /// Parses `DIR` or `DIR@ROUTE`.
-    pub fn parse(s: &str) -> Self {
-        match s.rsplit_once('@') {
-            Some((d, r)) if !r.is_empty() && !r.contains('/') => DriveSpec {
-                dir: d.into(),
-                route: Some(r.into()),
-            },
-            _ => DriveSpec {
-                dir: s.into(),
-                route: None,
-            },
-        }
-    }
-}
+pub use crate::shared::DriveSpec;
 
 /// A build.
 #[derive(Debug, Clone)]
@@ -404,7 +373,7 @@ fn pick_stream(
     if let Some(n) = named {
         return match drive.manifest.streams.get(n) {
             Some(s) if s.rows > 0 => Ok(n.to_string()),
-            _ => Err(BuildError::Drive {
+            _ => Err(BuildError::Data(DataError::Drive {
                 path: drive.dir.clone(),
                 detail: format!(
                     "no stream `{n}` with rows (streams: {})",
@@ -416,7 +385,7 @@ fn pick_stream(
                         .collect::<Vec<_>>()
                         .join(", ")
                 ),
-            }),
+            })),
         };
     }
     let found = drive.streams_with_role(role);
@@ -722,51 +691,33 @@ fn jpeg_decoder(cfg: &DatasetConfig) -> String {
 }
 
 fn up_to_date(out: &Path, inputs_hash: &str) -> Option<BuildOutcome> {
-    let text = std::fs::read_to_string(out.join("manifest.json")).ok()?;
-    let m: Value = serde_json::from_str(&text).ok()?;
-    if m.get("inputs_hash")?.as_str()? != inputs_hash {
+    let m = DatasetManifest::read(out).ok()?;
+    if m.inputs_hash != inputs_hash {
         return None;
     }
     // Every shard must still be there with its size; `ugvdata verify` checks the hashes.
-    let shards = m.get("shards")?.as_array()?;
-    for s in shards {
-        let p = out.join(s.get("path")?.as_str()?);
-        if std::fs::metadata(&p).ok()?.len() != s.get("bytes")?.as_u64()? {
+    for s in &m.shards {
+        if std::fs::metadata(out.join(&s.path)).ok()?.len() != s.bytes {
             return None;
         }
     }
-    let counts = |k: &str| -> BTreeMap<String, u64> {
-        m.get(k)
-            .and_then(|v| v.as_object())
-            .map(|o| {
-                o.iter()
-                    .map(|(k, v)| {
-                        (
-                            k.clone(),
-                            v.get("samples")
-                                .and_then(|s| s.as_u64())
-                                .or(v.as_u64())
-                                .unwrap_or(0),
-                        )
-                    })
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
     Some(BuildOutcome {
         out: out.display().to_string(),
         up_to_date: true,
-        samples: m.get("samples")?.as_u64()?,
-        splits: counts("splits"),
-        dropped: counts("dropped"),
-        shards: shards
+        samples: m.samples,
+        splits: m
+            .splits
             .iter()
-            .filter_map(|s| {
-                Some(ShardSummary {
-                    path: s.get("path")?.as_str()?.to_string(),
-                    samples: s.get("samples")?.as_u64()?,
-                    sha256: s.get("sha256")?.as_str()?.to_string(),
-                })
+            .map(|(k, v)| (k.clone(), v.samples))
+            .collect(),
+        dropped: m.dropped.clone(),
+        shards: m
+            .shards
+            .iter()
+            .map(|s| ShardSummary {
+                path: s.path.clone(),
+                samples: s.samples,
+                sha256: s.sha256.clone(),
             })
             .collect(),
         inputs_hash: inputs_hash.to_string(),
@@ -915,24 +866,22 @@ fn balance_class(p: &Planned, cfg: &DatasetConfig) -> Option<usize> {
 }
 
 /// Per split: steering class counts and environment class counts.
-fn balance(plan: &[Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) -> BTreeMap<String, Value> {
-    type Counts<'a> = BTreeMap<&'a str, u64>;
-    let mut out: BTreeMap<String, (Counts, Counts)> = BTreeMap::new();
+fn balance(plan: &[Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) -> BTreeMap<String, Balance> {
+    let mut out: BTreeMap<String, Balance> = BTreeMap::new();
     for p in plan {
         let e = out.entry(ctxs[p.di()].split.clone()).or_default();
         if let Some(s) = p.steering {
-            *e.0.entry(
-                STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)],
-            )
-            .or_default() += 1;
+            let class =
+                STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)];
+            *e.steering.entry(class.to_string()).or_default() += 1;
         }
         if let Some(c) = p.class() {
-            *e.1.entry(cfg.environment.classes[c].as_str()).or_default() += 1;
+            *e.classes
+                .entry(cfg.environment.classes[c].clone())
+                .or_default() += 1;
         }
     }
-    out.into_iter()
-        .map(|(k, (s, c))| (k, json!({"steering": s, "classes": c})))
-        .collect()
+    out
 }
 
 fn rebalance(plan: &mut Vec<Planned>, ctxs: &[DriveCtx], cfg: &DatasetConfig, drops: &mut Drops) {
@@ -1000,12 +949,12 @@ struct Job<'p> {
 }
 
 fn missing_scan(ctx: &DriveCtx, want: u64) -> BuildError {
-    BuildError::Drive {
+    BuildError::Data(DataError::Drive {
         path: ctx.drive.dir.clone(),
         detail: format!(
             "LiDAR scan {want} seen when planning is missing when writing (the drive changed?)"
         ),
-    }
+    })
 }
 
 /// Reads the camera bytes and assembles the scans of a drive's samples, in batches.
@@ -1372,13 +1321,21 @@ fn write_all(
     })
 }
 
-fn moments_json(m: &Moments) -> Value {
-    json!({"count": m.count, "mean": m.mean, "std": m.std(), "min": if m.count > 0 { json!(m.min) } else { Value::Null }, "max": if m.count > 0 { json!(m.max) } else { Value::Null }})
+fn channel_stats(m: &Moments) -> ChannelStats {
+    // Non-finite values (an empty channel's std) are written as null, as JSON has no NaN.
+    let finite = |v: f64| v.is_finite().then_some(v);
+    ChannelStats {
+        count: m.count,
+        mean: finite(m.mean),
+        std: finite(m.std()),
+        min: (m.count > 0).then_some(m.min),
+        max: (m.count > 0).then_some(m.max),
+    }
 }
 
-fn skew_stats(skews: &[i64]) -> Value {
+fn skew_stats(skews: &[i64]) -> Option<Skew> {
     if skews.is_empty() {
-        return Value::Null;
+        return None;
     }
     let mut ms: Vec<f64> = skews.iter().map(|&s| s as f64 / 1e6).collect();
     let m = Moments::of(ms.iter().copied());
@@ -1390,7 +1347,17 @@ fn skew_stats(skews: &[i64]) -> Value {
         let b = (v.abs() / 5.0).floor() as u64 * 5;
         *hist.entry(format!("{b:03}-{:03}", b + 5)).or_default() += 1;
     }
-    json!({"count": m.count, "mean_ms": m.mean, "std_ms": m.std(), "min_ms": m.min, "p50_ms": q(0.5), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": m.max, "abs_histogram_ms": hist})
+    Some(Skew {
+        count: m.count,
+        mean_ms: m.mean,
+        std_ms: m.std(),
+        min_ms: m.min,
+        p50_ms: q(0.5),
+        p90_ms: q(0.9),
+        p99_ms: q(0.99),
+        max_ms: m.max,
+        abs_histogram_ms: hist,
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1402,7 +1369,7 @@ fn finish(
     plan: &[Planned],
     w: Written,
     drops: Drops,
-    balance_before: BTreeMap<String, Value>,
+    balance_before: BTreeMap<String, Balance>,
     labels: &LabelSource,
     inputs_hash: &str,
     tmp: &Path,
@@ -1413,115 +1380,102 @@ fn finish(
         *split_counts.entry(ctxs[p.di()].split.clone()).or_default() += 1;
     }
     let balance_after = balance(plan, ctxs, cfg);
-    let channels: serde_json::Map<String, Value> = w
+    let channels = w
         .channels
         .iter()
-        .map(|(n, m)| (n.clone(), moments_json(m)))
+        .map(|(n, m)| (n.clone(), channel_stats(m)))
         .collect();
-    let normalisation = json!({
-        "split": cfg.splits.train,
-        "rule": "per channel over every training sample after resizing: rgb_* over all pixels in 0–255 units of the uint8 image; range (and intensity) over cells with a return (range > 0); population std (numpy ddof=0); computed per sample and merged with the parallel-variance formula",
-        "channels": channels,
-    });
+    let normalisation = Normalisation {
+        split: cfg.splits.train.clone(),
+        rule: "per channel over every training sample after resizing: rgb_* over all pixels in 0–255 units of the uint8 image; range (and intensity) over cells with a return (range > 0); population std (numpy ddof=0); computed per sample and merged with the parallel-variance formula".into(),
+        channels,
+    };
     // Index of samples (the manifest's per-sample record), as Parquet beside the shards.
     let index_path = tmp.join("index.parquet");
     let (index_bytes, index_sha) = write_index(&index_path, plan, ctxs, &w.shards)?;
     let mut per_epoch = Vec::new();
     if schedule_applies {
         for e in 0..cfg.failures.epochs as usize {
-            let mut c = BTreeMap::<&str, u64>::new();
+            let mut c = BTreeMap::<String, u64>::new();
             for p in plan
                 .iter()
                 .filter(|p| ctxs[p.di()].split == cfg.splits.train)
             {
-                *c.entry(p.corruption.get(e).name()).or_default() += 1;
+                *c.entry(p.corruption.get(e).name().to_string()).or_default() += 1;
             }
             per_epoch.push(c);
         }
     }
-    let rgb_shape = [cfg.camera.height, cfg.camera.width, 3];
-    let mut members = serde_json::Map::new();
-    if cfg.inputs.contains(&Input::Camera) {
-        members.insert("rgb.png".into(), json!(format!("RGB8 PNG, {} wide × {} high, stored height × width × 3 (the network's 3×{}×{} is its transpose); decoded with {}", cfg.camera.width, cfg.camera.height, cfg.camera.height, cfg.camera.width, jpeg_decoder(cfg))));
-    }
-    if let Some(shape) = w.range_shape {
-        match cfg.lidar.range_format {
-            RangeFormat::Npy => members.insert("range.npy".into(), json!(format!("float32 {:?} (channels: range m{}; 0 = no return); rows = rings, row 0 = highest; column 0 = +{}° (left); schemas/range-image-encoding.md", shape, if cfg.lidar.intensity { ", intensity" } else { "" }, cfg.lidar.half_fov_deg))),
-            RangeFormat::Png16 => {
-                if cfg.lidar.intensity {
-                    members.insert("intensity.png".into(), json!("16-bit grayscale PNG, the reflectivity byte 0–255 of the kept return"));
-                }
-                members.insert("range.png".into(), json!("16-bit grayscale PNG, 4 mm per count, 0 = no return (schemas/range-image-encoding.md)"))
-            }
-        };
-    }
-    members.insert("json".into(), json!("labels and times: key, drive, route, split, time_ns, lidar_time_ns, lidar_scan, lidar_points, camera_time_ns, camera_frame, skew_ms, steering, steering_class, class, class_index, corruption[epoch]"));
-    let manifest = json!({
-        "schema": DATASET_SCHEMA,
-        "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
-        "inputs_hash": inputs_hash,
-        "pipeline": {"name": pipeline.name, "description": pipeline.description, "config": cfg, "config_sha256": schedule::rank_hash(&serde_json::to_string(cfg).expect("config json"))},
-        "labels_sha256": labels.sha256(),
-        "drives": ctxs.iter().map(|c| json!({
-            "name": c.name,
-            "route": c.route,
-            "split": c.split,
-            "inputs_hash": c.drive.manifest.inputs_hash,
-            "drive_json_sha256": c.drive_json_sha256,
-            "lossy": c.drive.manifest.lossy,
-            "lidar_model": c.lidar_model,
-            "scans_seen": c.scans_seen,
-            "camera_frames": c.camera.as_ref().map(|(_, i)| i.total()),
-            "samples": plan.iter().filter(|p| ctxs[p.di()].name == c.name).count(),
-            "sources": c.drive.manifest.sources.iter().map(|s| json!({"path": Path::new(&s.path).file_name().map(|n| n.to_string_lossy().into_owned()), "format": s.format, "files": s.files})).collect::<Vec<_>>(),
-        })).collect::<Vec<_>>(),
-        "samples": plan.len(),
-        "splits": split_counts.iter().map(|(k, v)| (k.clone(), json!({"samples": v, "balance": balance_after.get(k)}))).collect::<serde_json::Map<_, _>>(),
-        "sample_format": {
-            "key": "<drive>-<scan or frame number, 6 digits>",
-            "inputs": cfg.inputs,
-            "labels": cfg.labels,
-            "rgb_shape_hwc": if cfg.inputs.contains(&Input::Camera) { json!(rgb_shape) } else { Value::Null },
-            "range_shape": w.range_shape,
-            "tar_members": members,
-            "parquet_columns": "key, drive, route, split, lidar_time_ns, lidar_scan, camera_time_ns, camera_frame, skew_ns, steering, steering_class, class, class_index, corruption (list per epoch), rgb (binary uint8 H×W×3), range (binary float32 LE, range_shape)",
-            "steering": "[-100, 100], negative = left",
-            "classes": if cfg.labels.contains(&Label::Environment) { json!(cfg.environment.classes) } else { Value::Null },
+    let manifest = DatasetManifest {
+        schema: DATASET_SCHEMA.into(),
+        tool: Tool {
+            name: "ugvdata".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
         },
-        "shards": w.shards,
-        "sample_index": {"path": "index.parquet", "bytes": index_bytes, "sha256": index_sha, "columns": "key, split, shard, drive, time_ns, lidar_time_ns, camera_time_ns, skew_ns, steering, class"},
-        "normalisation": normalisation,
-        "balance": {"threshold": cfg.steering.straight_threshold, "before_rebalancing": balance_before, "after": balance_after, "rebalance": cfg.steering.rebalance},
-        "skew": skew_stats(&w.skews),
-        "dropped": drops.0,
-        "failure_schedule": if schedule_applies { json!({
-            "split": cfg.splits.train,
-            "fraction": cfg.failures.fraction,
-            "camera_share": cfg.failures.camera_share,
-            "epochs": cfg.failures.epochs,
-            "seed": cfg.seed,
-            "rule": "per epoch e: rank the training keys by sha256(f\"{seed}:{e}:{key}\").hexdigest() (ties by key); of n samples the first c = floor(n*fraction + 0.5) are corrupted, the first floor(c*camera_share + 0.5) of those with the camera zeroed ('camera'), the rest with the LiDAR zeroed ('lidar'); samples[\"corruption\"][e] stores it; epochs beyond `epochs` reuse the rule",
-            "per_epoch": per_epoch,
-        }) } else { Value::Null },
-        "evaluation_variants": if schedule_applies { json!([
-            {"name": "both", "zero": []},
-            {"name": "camera_only", "zero": ["range"], "meaning": "LiDAR failed: range image set to 0"},
-            {"name": "lidar_only", "zero": ["rgb"], "meaning": "camera failed: normalised image set to 0"},
-        ]) } else { Value::Null },
-    });
-    let stats = json!({
-        "schema": "ugvdata/dataset-stats/1",
-        "inputs_hash": inputs_hash,
-        "normalisation": manifest["normalisation"],
-        "skew": manifest["skew"],
-        "balance": manifest["balance"],
-        "dropped": manifest["dropped"],
-        "splits": manifest["splits"],
-    });
-    for (name, v) in [("stats.json", &stats), ("manifest.json", &manifest)] {
+        inputs_hash: inputs_hash.into(),
+        pipeline: PipelineEntry {
+            name: pipeline.name.clone(),
+            description: pipeline.description.clone(),
+            config: cfg.clone(),
+            config_sha256: schedule::rank_hash(&serde_json::to_string(cfg).expect("config json")),
+        },
+        labels_sha256: labels.sha256().map(String::from),
+        drives: ctxs
+            .iter()
+            .map(|c| drive_entry(c, plan, ctxs))
+            .collect(),
+        samples: plan.len() as u64,
+        splits: split_counts
+            .iter()
+            .map(|(k, v)| {
+                let balance = balance_after.get(k).cloned();
+                (k.clone(), SplitEntry { samples: *v, balance })
+            })
+            .collect(),
+        sample_format: sample_format(cfg, w.range_shape),
+        shards: w.shards.clone(),
+        sample_index: SampleIndex {
+            path: "index.parquet".into(),
+            bytes: index_bytes,
+            sha256: index_sha,
+            columns: "key, split, shard, drive, time_ns, lidar_time_ns, camera_time_ns, skew_ns, steering, class".into(),
+        },
+        normalisation,
+        balance: BalanceReport {
+            threshold: cfg.steering.straight_threshold,
+            before_rebalancing: balance_before,
+            after: balance_after,
+            rebalance: cfg.steering.rebalance,
+        },
+        skew: skew_stats(&w.skews),
+        dropped: drops.0.clone(),
+        failure_schedule: schedule_applies.then(|| FailureSchedule {
+            split: cfg.splits.train.clone(),
+            fraction: cfg.failures.fraction,
+            camera_share: cfg.failures.camera_share,
+            epochs: cfg.failures.epochs,
+            seed: cfg.seed,
+            rule: "per epoch e: rank the training keys by sha256(f\"{seed}:{e}:{key}\").hexdigest() (ties by key); of n samples the first c = floor(n*fraction + 0.5) are corrupted, the first floor(c*camera_share + 0.5) of those with the camera zeroed ('camera'), the rest with the LiDAR zeroed ('lidar'); samples[\"corruption\"][e] stores it; epochs beyond `epochs` reuse the rule".into(),
+            per_epoch,
+        }),
+        evaluation_variants: schedule_applies.then(|| {
+            let v = |name: &str, zero: &[&str], meaning: Option<&str>| EvaluationVariant {
+                name: name.into(),
+                zero: zero.iter().map(|z| z.to_string()).collect(),
+                meaning: meaning.map(String::from),
+            };
+            vec![
+                v("both", &[], None),
+                v("camera_only", &["range"], Some("LiDAR failed: range image set to 0")),
+                v("lidar_only", &["rgb"], Some("camera failed: normalised image set to 0")),
+            ]
+        }),
+    };
+    for (name, bytes) in [
+        ("stats.json", dataset_manifest::to_bytes(&manifest.stats())),
+        ("manifest.json", dataset_manifest::to_bytes(&manifest)),
+    ] {
         let p = tmp.join(name);
-        let mut bytes = serde_json::to_vec_pretty(v).expect("json");
-        bytes.push(b'\n');
         std::fs::write(&p, bytes).map_err(io_err(&p))?;
     }
     Ok(BuildOutcome {
@@ -1535,12 +1489,83 @@ fn finish(
             .iter()
             .map(|s| ShardSummary {
                 path: s.path.clone(),
-                samples: s.samples as u64,
+                samples: s.samples,
                 sha256: s.sha256.clone(),
             })
             .collect(),
         inputs_hash: inputs_hash.to_string(),
     })
+}
+
+fn drive_entry(c: &DriveCtx, plan: &[Planned], ctxs: &[DriveCtx]) -> DriveEntry {
+    DriveEntry {
+        name: c.name.clone(),
+        route: c.route.clone(),
+        split: c.split.clone(),
+        inputs_hash: c.drive.manifest.inputs_hash.clone(),
+        drive_json_sha256: c.drive_json_sha256.clone(),
+        lossy: c.drive.manifest.lossy,
+        lidar_model: c.lidar_model.clone(),
+        scans_seen: c.scans_seen,
+        camera_frames: c.camera.as_ref().map(|(_, i)| i.total() as u64),
+        samples: plan.iter().filter(|p| ctxs[p.di()].name == c.name).count() as u64,
+        // File names only: the manifest is published, the user's directories are not.
+        sources: c
+            .drive
+            .manifest
+            .sources
+            .iter()
+            .map(|s| SourceEntry {
+                path: Path::new(&s.path)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned()),
+                format: s.format,
+                files: s.files.clone(),
+            })
+            .collect(),
+    }
+}
+
+fn sample_format(cfg: &DatasetConfig, range_shape: Option<[usize; 3]>) -> SampleFormat {
+    let mut members = BTreeMap::new();
+    if cfg.inputs.contains(&Input::Camera) {
+        members.insert("rgb.png".into(), format!("RGB8 PNG, {} wide × {} high, stored height × width × 3 (the network's 3×{}×{} is its transpose); decoded with {}", cfg.camera.width, cfg.camera.height, cfg.camera.height, cfg.camera.width, jpeg_decoder(cfg)));
+    }
+    if let Some(shape) = range_shape {
+        match cfg.lidar.range_format {
+            RangeFormat::Npy => {
+                members.insert("range.npy".into(), format!("float32 {:?} (channels: range m{}; 0 = no return); rows = rings, row 0 = highest; column 0 = +{}° (left); schemas/range-image-encoding.md", shape, if cfg.lidar.intensity { ", intensity" } else { "" }, cfg.lidar.half_fov_deg));
+            }
+            RangeFormat::Png16 => {
+                if cfg.lidar.intensity {
+                    members.insert(
+                        "intensity.png".into(),
+                        "16-bit grayscale PNG, the reflectivity byte 0–255 of the kept return"
+                            .into(),
+                    );
+                }
+                members.insert("range.png".into(), "16-bit grayscale PNG, 4 mm per count, 0 = no return (schemas/range-image-encoding.md)".into());
+            }
+        }
+    }
+    members.insert("json".into(), "labels and times: key, drive, route, split, time_ns, lidar_time_ns, lidar_scan, lidar_points, camera_time_ns, camera_frame, skew_ms, steering, steering_class, class, class_index, corruption[epoch]".into());
+    SampleFormat {
+        key: "<drive>-<scan or frame number, 6 digits>".into(),
+        inputs: cfg.inputs.clone(),
+        labels: cfg.labels.clone(),
+        rgb_shape_hwc: cfg
+            .inputs
+            .contains(&Input::Camera)
+            .then_some([cfg.camera.height, cfg.camera.width, 3]),
+        range_shape,
+        tar_members: members,
+        parquet_columns: "key, drive, route, split, lidar_time_ns, lidar_scan, camera_time_ns, camera_frame, skew_ns, steering, steering_class, class, class_index, corruption (list per epoch), rgb (binary uint8 H×W×3), range (binary float32 LE, range_shape)".into(),
+        steering: "[-100, 100], negative = left".into(),
+        classes: cfg
+            .labels
+            .contains(&Label::Environment)
+            .then(|| cfg.environment.classes.clone()),
+    }
 }
 
 fn write_index(
@@ -1556,14 +1581,17 @@ fn write_index(
     };
     // Which shard holds each sample: the plan is in write order, so walk each split's
     // shards (of the first format written; both formats cut at the same samples).
-    let first_fmt = shards.first().map(|s| s.format);
+    let first_fmt = shards.first().map(|s| s.format.as_str());
     let mut by_split: BTreeMap<&str, Vec<(&str, usize)>> = BTreeMap::new();
-    for s in shards.iter().filter(|s| Some(s.format) == first_fmt) {
+    for s in shards
+        .iter()
+        .filter(|s| Some(s.format.as_str()) == first_fmt)
+    {
         let stem = s.path.trim_end_matches(".tar").trim_end_matches(".parquet");
         by_split
             .entry(s.split.as_str())
             .or_default()
-            .push((stem, s.samples));
+            .push((stem, s.samples as usize));
     }
     // Per split: (shard, samples of it taken so far).
     let mut cursor: BTreeMap<&str, (usize, usize)> = BTreeMap::new();

@@ -18,11 +18,11 @@ use super::report;
 use super::standalone::{metrics, ApeStats, RpeStats};
 use super::trajio::{read_odometry, read_pose_stream, tum_of};
 use super::OdometryError;
+use crate::config::dataset::EnvironmentSource;
 use crate::config::{PipelineConfig, Role};
 use crate::output::{OutputKind, Staging};
-use crate::stages::dataset::config::EnvironmentSource;
-use crate::stages::dataset::labels::{label_path, Intervals, Regions, Track};
-use crate::stages::dataset::DriveSpec;
+use crate::shared::labels::{label_path, Intervals, Regions, Track};
+use crate::shared::{DataError, DriveSpec};
 use crate::store::reader::Drive;
 
 use super::methods::{Estimate, MethodInput, Runner, METHODS};
@@ -414,9 +414,9 @@ fn evaluate_drive(
     let classes = if let Some(p) = predictions {
         Classes::Predictions(read_predictions(p, &env.classes, &name)?)
     } else if let Some(p) = labels {
-        let lab = |e: crate::stages::dataset::BuildError| OdometryError::File {
+        let lab = |source: DataError| OdometryError::Labels {
             path: p.to_path_buf(),
-            detail: e.to_string(),
+            source,
         };
         match env.source {
             EnvironmentSource::Geojson => Classes::Regions(

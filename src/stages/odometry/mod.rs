@@ -2,7 +2,8 @@
 //! offline and scores every method against ground truth (relative displacement error after
 //! Burgard et al. 2009, evo's RPE/APE, KITTI drift), or compares two trajectory files.
 
-pub mod config;
+/// The `[odometry]` section.
+pub use crate::config::odometry as config;
 pub mod drive;
 pub mod methods;
 pub mod plot;
@@ -50,6 +51,18 @@ pub enum OdometryError {
     /// An `[odometry]` value is invalid.
     #[error("{0}")]
     Config(String),
+    /// A label file cannot be used with this drive.
+    #[error("{}: {source}", path.display())]
+    Labels {
+        /// The label file.
+        path: PathBuf,
+        /// Why, with its own source chain.
+        #[source]
+        source: crate::shared::DataError,
+    },
+    /// The drive's LiDAR scans cannot be read.
+    #[error(transparent)]
+    Data(#[from] crate::shared::DataError),
     /// The report directory cannot be written (exists, busy, not replaceable).
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),

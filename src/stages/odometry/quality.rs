@@ -4,47 +4,14 @@
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use ugv_algo::traj::Trajectory;
 
 use super::OdometryError;
-use crate::stages::dataset::config::LidarConfig;
-use crate::stages::dataset::scans::ScanSource;
+use crate::config::dataset::LidarConfig;
+pub use crate::config::odometry::QualityConfig;
+use crate::shared::scans::ScanSource;
 use crate::store::reader::Drive;
-
-/// `[odometry.driving_quality]`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct QualityConfig {
-    /// Compute it (needs a `lidar` stream).
-    pub enabled: bool,
-    /// Points with forward coordinate in this band (m, sensor frame) count as beside the vehicle.
-    pub x_band_m: [f64; 2],
-    /// Height band (m, sensor frame): above the floor, below the ceiling.
-    pub z_band_m: [f64; 2],
-    /// Closer returns are the vehicle itself.
-    pub min_range_m: f64,
-    /// Only scans that cover a full revolution.
-    pub complete_scans_only: bool,
-    /// No wall on a side whose nearest point is further (an open door, a junction).
-    pub max_wall_m: f64,
-    /// Window (s) over which the swept area decides the direction of travel around the route.
-    pub direction_window_s: f64,
-}
-
-impl Default for QualityConfig {
-    fn default() -> Self {
-        QualityConfig {
-            enabled: false,
-            x_band_m: [-0.5, 0.5],
-            z_band_m: [-0.5, 1.0],
-            min_range_m: 0.3,
-            complete_scans_only: true,
-            max_wall_m: 3.0,
-            direction_window_s: 60.0,
-        }
-    }
-}
 
 /// Distribution of one side's minimum distances.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -166,14 +133,13 @@ pub fn evaluate(
                 drive.dir.display()
             ))
         })?;
-    let bad = |e: crate::stages::dataset::BuildError| OdometryError::Config(e.to_string());
-    let mut src = ScanSource::new(drive, &stream, &lidar, true).map_err(bad)?;
+    let mut src = ScanSource::new(drive, &stream, &lidar, true)?;
     let directions = gt
         .filter(|g| g.len() >= 2)
         .map(|g| Directions::new(g, cfg.direction_window_s));
     let mut by: BTreeMap<String, (Vec<f64>, Vec<f64>, usize)> = BTreeMap::new();
     let min_r2 = (cfg.min_range_m * cfg.min_range_m) as f32;
-    while let Some(item) = src.next_scan().map_err(bad)? {
+    while let Some(item) = src.next_scan()? {
         if cfg.complete_scans_only && !item.scan.meta.complete {
             continue;
         }

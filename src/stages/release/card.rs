@@ -4,7 +4,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use serde::Serialize;
 use serde_json::Value;
+
+use crate::config::dataset::{Input, Label};
+use crate::dataset_manifest::{Balance, DatasetManifest};
 
 fn n(v: &Value) -> String {
     match v {
@@ -14,22 +18,26 @@ fn n(v: &Value) -> String {
     }
 }
 
+/// A manifest value as the card prints it: JSON's number and list syntax, strings bare, `–`
+/// for null (the card's format since it was rendered from untyped JSON).
+fn js<T: Serialize + ?Sized>(v: &T) -> String {
+    n(&serde_json::to_value(v).expect("manifest values serialise"))
+}
+
 /// The dataset card: motivation, composition, collection, preprocessing, uses, citation, limits.
-pub fn card(name: &str, version: &str, license: &str, m: &Value, stats: &Value) -> String {
-    let cfg = &m["pipeline"]["config"];
-    let fmt = &m["sample_format"];
-    let steering = fmt["labels"]
-        .as_array()
-        .is_some_and(|l| l.iter().any(|x| x == "steering"));
+pub fn card(name: &str, version: &str, license: &str, m: &DatasetManifest) -> String {
+    let cfg = &m.pipeline.config;
+    let fmt = &m.sample_format;
+    let steering = fmt.labels.contains(&Label::Steering);
     let mut s = format!("# {name} {version}\n\n");
     s += &format!(
         "{}\n\nBuilt by ugvdata {} from {} drive(s) with the `{}` recipe (config sha256 `{}`); licence **{license}**; \
          checksums in `SHA256SUMS` (`sha256sum -c SHA256SUMS`, or `ugvdata verify .`).\n\n",
-        m["pipeline"]["description"].as_str().unwrap_or("A ground-robot dataset built by ugvdata."),
-        n(&m["tool"]["version"]),
-        m["drives"].as_array().map_or(0, |d| d.len()),
-        n(&m["pipeline"]["name"]),
-        n(&m["pipeline"]["config_sha256"]),
+        m.pipeline.description.as_deref().unwrap_or("A ground-robot dataset built by ugvdata."),
+        m.tool.version,
+        m.drives.len(),
+        js(&m.pipeline.name),
+        m.pipeline.config_sha256,
     );
     s += "## Motivation\n\n";
     s += if steering {
@@ -41,28 +49,24 @@ pub fn card(name: &str, version: &str, license: &str, m: &Value, stats: &Value) 
          sensor configuration of an environment-aware odometry fusion (EASF).\n\n"
     };
     s += "## Composition\n\n| split | samples | classes | steering (left / straight / right) |\n| --- | ---: | --- | --- |\n";
-    for (split, v) in m["splits"].as_object().into_iter().flatten() {
-        let b = &v["balance"];
-        let classes: Vec<String> = b["classes"]
-            .as_object()
-            .into_iter()
-            .flatten()
-            .map(|(k, c)| format!("{k} {c}"))
-            .collect();
-        let st = &b["steering"];
-        let steer = if st.as_object().is_some_and(|o| !o.is_empty()) {
+    for (split, v) in &m.splits {
+        let empty = Balance::default();
+        let b = v.balance.as_ref().unwrap_or(&empty);
+        let classes: Vec<String> = b.classes.iter().map(|(k, c)| format!("{k} {c}")).collect();
+        let side = |k: &str| b.steering.get(k).map_or("–".to_string(), |c| c.to_string());
+        let steer = if b.steering.is_empty() {
+            "–".into()
+        } else {
             format!(
                 "{} / {} / {}",
-                n(&st["left"]),
-                n(&st["straight"]),
-                n(&st["right"])
+                side("left"),
+                side("straight"),
+                side("right")
             )
-        } else {
-            "–".into()
         };
         s += &format!(
             "| {split} | {} | {} | {steer} |\n",
-            n(&v["samples"]),
+            v.samples,
             if classes.is_empty() {
                 "–".into()
             } else {
@@ -70,75 +74,55 @@ pub fn card(name: &str, version: &str, license: &str, m: &Value, stats: &Value) 
             }
         );
     }
-    s += &format!("\n{} samples in {} shard files (WebDataset tar and/or Parquet); key `{}`; inputs {}; labels {}.\n\n", n(&m["samples"]), m["shards"].as_array().map_or(0, |v| v.len()), n(&fmt["key"]), n(&fmt["inputs"]), n(&fmt["labels"]));
+    s += &format!("\n{} samples in {} shard files (WebDataset tar and/or Parquet); key `{}`; inputs {}; labels {}.\n\n", m.samples, m.shards.len(), fmt.key, js(&fmt.inputs), js(&fmt.labels));
     s += "## Collection\n\n| drive | route | samples | source sha256 (drive.json) | LiDAR |\n| --- | --- | ---: | --- | --- |\n";
-    for d in m["drives"].as_array().into_iter().flatten() {
+    for d in &m.drives {
         s += &format!(
             "| {} | {} | {} | `{}` | {} |\n",
-            n(&d["name"]),
-            n(&d["route"]),
-            n(&d["samples"]),
-            n(&d["drive_json_sha256"])
-                .chars()
-                .take(16)
-                .collect::<String>(),
-            n(&d["lidar_model"])
+            d.name,
+            js(&d.route),
+            d.samples,
+            d.drive_json_sha256.chars().take(16).collect::<String>(),
+            js(&d.lidar_model)
         );
     }
     s += "\nSensors as logged: RGB camera (30 Hz), Velodyne VLP-16 (10 Hz, 16 rings), tele-operation steering, wheel and visual odometry, ground truth; rates and topics per drive are in each drive store's `drive.json`.\n\n";
     s += "## Preprocessing\n\n";
-    let cam = &cfg["camera"];
+    let cam = &cfg.camera;
     s += &format!(
         "- Camera: {}×{} px, frame chosen `{}` the sample time on the `{}` clock within {} ms.\n",
-        n(&cam["width"]),
-        n(&cam["height"]),
-        n(&cam["policy"]),
-        n(&cam["clock"]),
-        n(&cam["max_skew_ms"])
+        cam.width,
+        cam.height,
+        js(&cam.policy),
+        js(&cam.clock),
+        js(&cam.max_skew_ms)
     );
-    let sk = &m["skew"];
-    if sk["count"].as_u64().unwrap_or(0) > 0 {
+    if let Some(sk) = m.skew.as_ref().filter(|sk| sk.count > 0) {
         s += &format!(
             "- Camera–trigger skew: mean {:.2} ms, p99 {:.2} ms, |max| {:.2} ms over {} samples.\n",
-            sk["mean_ms"].as_f64().unwrap_or(0.0),
-            sk["p99_ms"].as_f64().unwrap_or(0.0),
-            sk["max_ms"]
-                .as_f64()
-                .unwrap_or(0.0)
-                .abs()
-                .max(sk["min_ms"].as_f64().unwrap_or(0.0).abs()),
-            n(&sk["count"])
+            sk.mean_ms,
+            sk.p99_ms,
+            sk.max_ms.abs().max(sk.min_ms.abs()),
+            sk.count
         );
     }
-    if fmt["inputs"]
-        .as_array()
-        .is_some_and(|i| i.iter().any(|x| x == "range"))
-    {
-        let l = &cfg["lidar"];
-        s += &format!("- LiDAR range image: 1×16×{} (16 rings × the front ±{}° at {}°/column), nearest return per cell, metres; 0 = no return.\n", n(&l["columns"]), n(&l["half_fov_deg"]), l["half_fov_deg"].as_f64().zip(l["columns"].as_f64()).map_or("–".into(), |(h, c)| format!("{:.2}", 2.0 * h / c)));
+    if fmt.inputs.contains(&Input::Range) {
+        let l = &cfg.lidar;
+        s += &format!("- LiDAR range image: 1×16×{} (16 rings × the front ±{}° at {:.2}°/column), nearest return per cell, metres; 0 = no return.\n", l.columns, js(&l.half_fov_deg), 2.0 * l.half_fov_deg / l.columns as f64);
     }
     s += "- Normalisation: per-channel mean and standard deviation over the **training split only**, in `stats.json`:\n\n| channel | mean | std | count |\n| --- | ---: | ---: | ---: |\n";
-    let chans = stats["normalisation"]["channels"]
-        .as_object()
-        .or(m["normalisation"]["channels"].as_object());
-    for (k, v) in chans.into_iter().flatten() {
+    for (k, v) in &m.normalisation.channels {
         s += &format!(
             "| {k} | {:.4} | {:.4} | {} |\n",
-            v["mean"].as_f64().unwrap_or(f64::NAN),
-            v["std"].as_f64().unwrap_or(f64::NAN),
-            n(&v["count"])
+            v.mean.unwrap_or(f64::NAN),
+            v.std.unwrap_or(f64::NAN),
+            v.count
         );
     }
-    let fs = &m["failure_schedule"];
-    if fs.is_object() && !fs["fraction"].is_null() {
-        s += &format!("\n- Failure schedule: {}% of training samples per epoch corrupted, {}% of them with the camera zeroed, the rest with the LiDAR zeroed, for {} epochs, by the seeded rule in the manifest.\n", fs["fraction"].as_f64().unwrap_or(0.0) * 100.0, fs["camera_share"].as_f64().unwrap_or(0.0) * 100.0, n(&fs["epochs"]));
+    if let Some(fs) = &m.failure_schedule {
+        s += &format!("\n- Failure schedule: {}% of training samples per epoch corrupted, {}% of them with the camera zeroed, the rest with the LiDAR zeroed, for {} epochs, by the seeded rule in the manifest.\n", fs.fraction * 100.0, fs.camera_share * 100.0, fs.epochs);
     }
-    let dropped: Vec<String> = m["dropped"]
-        .as_object()
-        .into_iter()
-        .flatten()
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
+    let dropped: Vec<String> = m.dropped.iter().map(|(k, v)| format!("{k} {v}")).collect();
     if !dropped.is_empty() {
         s += &format!("- Candidates dropped, by reason: {}.\n", dropped.join(", "));
     }
@@ -149,19 +133,18 @@ pub fn card(name: &str, version: &str, license: &str, m: &Value, stats: &Value) 
     s
 }
 
-fn counts(m: &Value) -> BTreeMap<String, u64> {
+fn counts(m: Option<&DatasetManifest>) -> BTreeMap<String, u64> {
     let mut out = BTreeMap::new();
-    out.insert("samples".into(), m["samples"].as_u64().unwrap_or(0));
-    for (split, v) in m["splits"].as_object().into_iter().flatten() {
-        out.insert(format!("split {split}"), v["samples"].as_u64().unwrap_or(0));
-        for (c, k) in v["balance"]["classes"].as_object().into_iter().flatten() {
-            out.insert(format!("split {split} class {c}"), k.as_u64().unwrap_or(0));
-        }
-        for (c, k) in v["balance"]["steering"].as_object().into_iter().flatten() {
-            out.insert(
-                format!("split {split} steering {c}"),
-                k.as_u64().unwrap_or(0),
-            );
+    out.insert("samples".into(), m.map_or(0, |m| m.samples));
+    for (split, v) in m.iter().flat_map(|m| &m.splits) {
+        out.insert(format!("split {split}"), v.samples);
+        if let Some(b) = &v.balance {
+            for (c, k) in &b.classes {
+                out.insert(format!("split {split} class {c}"), *k);
+            }
+            for (c, k) in &b.steering {
+                out.insert(format!("split {split} steering {c}"), *k);
+            }
         }
     }
     out
@@ -182,16 +165,16 @@ pub fn changelog(
     previous: &Path,
     stage: &Path,
     version: &str,
-    m: &Value,
+    m: &DatasetManifest,
 ) -> std::io::Result<String> {
-    let old_m: Value = serde_json::from_slice(&std::fs::read(previous.join("manifest.json"))?)
-        .unwrap_or(Value::Null);
+    // An older release whose manifest this version cannot read counts as empty.
+    let old_m = DatasetManifest::parse(&std::fs::read(previous.join("manifest.json"))?).ok();
     let old_v = serde_json::from_slice::<Value>(&std::fs::read(previous.join("release.json"))?)
         .ok()
         .and_then(|v| v["version"].as_str().map(String::from))
         .unwrap_or_else(|| "previous".into());
     let mut s = format!("# Changes in {version} (since {old_v})\n\n## Counts\n\n| what | {old_v} | {version} | change |\n| --- | ---: | ---: | ---: |\n");
-    let (a, b) = (counts(&old_m), counts(m));
+    let (a, b) = (counts(old_m.as_ref()), counts(Some(m)));
     let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     for k in keys {
         let (x, y) = (
@@ -236,7 +219,7 @@ pub fn changelog(
             }
         );
     }
-    if old_m["inputs_hash"] == m["inputs_hash"] {
+    if old_m.is_some_and(|o| o.inputs_hash == m.inputs_hash) {
         s += "\nThe dataset's inputs hash is unchanged: same drives, labels and recipe.\n";
     }
     Ok(s)

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::Value;
 
+use crate::dataset_manifest::{DatasetManifest, ManifestError};
 use crate::output::{OutputError, OutputKind, Staging};
 
 /// What to release.
@@ -184,14 +185,14 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
             req.dataset.display()
         )));
     }
-    let manifest: Value = serde_json::from_slice(
-        &std::fs::read(req.dataset.join("manifest.json")).map_err(io(&req.dataset))?,
-    )
-    .map_err(|e| ReleaseError::Usage(format!("manifest.json: {e}")))?;
+    let manifest = DatasetManifest::read(&req.dataset).map_err(|e| match e {
+        ManifestError::Io { path, source } => ReleaseError::Io(path, source),
+        e => ReleaseError::Usage(e.to_string()),
+    })?;
     let name = sanitize(
         req.name
             .as_deref()
-            .or(manifest["pipeline"]["name"].as_str())
+            .or(manifest.pipeline.name.as_deref())
             .unwrap_or("dataset"),
     );
     let target = req.out.join(format!("{name}-{}", req.version));
@@ -231,16 +232,9 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
     })?;
     let stage = staging.dir().to_path_buf();
     std::fs::create_dir_all(stage.join("schemas")).map_err(io(&stage))?;
-    let mut data_files: Vec<String> = manifest["shards"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|s| s["path"].as_str().map(String::from))
-        .collect();
+    let mut data_files: Vec<String> = manifest.shards.iter().map(|s| s.path.clone()).collect();
     data_files.extend(["manifest.json", "stats.json"].map(String::from));
-    if manifest["sample_index"].is_object() {
-        data_files.push("index.parquet".into());
-    }
+    data_files.push(manifest.sample_index.path.clone());
     for f in &data_files {
         link_or_copy(&req.dataset.join(f), &stage.join(f))?;
     }
@@ -255,18 +249,14 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
         ),
     };
     std::fs::write(stage.join("LICENSE"), &license_text).map_err(io(&stage))?;
-    let stats: Value = serde_json::from_slice(
-        &std::fs::read(req.dataset.join("stats.json")).map_err(io(&req.dataset))?,
-    )
-    .unwrap_or(Value::Null);
     let info = serde_json::json!({
         "schema": SCHEMA,
         "name": name,
         "version": req.version,
         "license": license.0,
-        "dataset_inputs_hash": manifest["inputs_hash"],
+        "dataset_inputs_hash": manifest.inputs_hash,
         "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
-        "samples": manifest["samples"],
+        "samples": manifest.samples,
         "previous": previous.as_ref().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()),
     });
     std::fs::write(
@@ -276,7 +266,7 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
     .map_err(io(&stage))?;
     std::fs::write(
         stage.join("README.md"),
-        card::card(&name, &req.version, &license.0, &manifest, &stats),
+        card::card(&name, &req.version, &license.0, &manifest),
     )
     .map_err(io(&stage))?;
     if let Some(p) = &previous {
@@ -317,7 +307,7 @@ pub fn release(req: &ReleaseRequest) -> Result<ReleaseOutcome, ReleaseError> {
         version: req.version.clone(),
         files: files.len(),
         bytes,
-        samples: manifest["samples"].as_u64().unwrap_or(0),
+        samples: manifest.samples,
         sums_sha256: crate::hash::sha256_hex(sums.as_bytes()),
     })
 }

@@ -6,7 +6,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use serde::Serialize;
-use serde_json::Value;
+
+use crate::dataset_manifest::{DatasetManifest, DatasetStats, ShardEntry};
 
 /// One thing wrong, with the file (relative) and, for shards, the sample.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -283,50 +284,46 @@ pub fn verify(dir: &Path) -> VerifyReport {
             }
         }
     }
-    let manifest: Value = match std::fs::read(dir.join("manifest.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()))
+    let manifest = match std::fs::read(dir.join("manifest.json"))
+        .map_err(|e| format!("unreadable: {e}"))
+        .and_then(|b| DatasetManifest::parse(&b))
     {
-        Ok(v) => v,
+        Ok(m) => m,
         Err(e) => {
-            problem(&mut r, "manifest.json", None, format!("unreadable: {e}"));
+            problem(&mut r, "manifest.json", None, e);
             r.ok = r.problems.is_empty();
             return r;
         }
     };
-    if manifest["schema"] != crate::stages::dataset::DATASET_SCHEMA {
-        problem(
-            &mut r,
-            "manifest.json",
-            None,
-            format!(
-                "schema is {}, expected \"{}\"",
-                manifest["schema"],
-                crate::stages::dataset::DATASET_SCHEMA
-            ),
-        );
-    }
     match std::fs::read(dir.join("stats.json"))
         .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice::<Value>(&b).map_err(|e| e.to_string()))
+        .and_then(|b| serde_json::from_slice::<DatasetStats>(&b).map_err(|e| e.to_string()))
     {
-        Ok(s) if s.is_object() => {}
-        Ok(_) => problem(&mut r, "stats.json", None, "not a JSON object".into()),
+        Ok(s) if s.inputs_hash == manifest.inputs_hash => {}
+        Ok(s) => problem(
+            &mut r,
+            "stats.json",
+            None,
+            format!(
+                "inputs hash {} is not the manifest's ({})",
+                s.inputs_hash, manifest.inputs_hash
+            ),
+        ),
         Err(e) => problem(&mut r, "stats.json", None, format!("unreadable: {e}")),
     }
     let mut total = 0u64;
-    let shards = manifest["shards"].as_array().cloned().unwrap_or_default();
+    let shards = &manifest.shards;
     if shards.is_empty() {
         problem(&mut r, "manifest.json", None, "lists no shards".into());
     }
-    let mut entries: Vec<(String, Value)> = shards
+    // (path, bytes, sha256, the shard when it is one)
+    let mut entries: Vec<(&str, u64, &str, Option<&ShardEntry>)> = shards
         .iter()
-        .map(|s| (s["path"].as_str().unwrap_or("").to_string(), s.clone()))
+        .map(|s| (s.path.as_str(), s.bytes, s.sha256.as_str(), Some(s)))
         .collect();
-    if let Some(ix) = manifest.get("sample_index").filter(|v| v.is_object()) {
-        entries.push(("index.parquet".into(), ix.clone()));
-    }
-    for (path, s) in &entries {
+    let ix = &manifest.sample_index;
+    entries.push((ix.path.as_str(), ix.bytes, ix.sha256.as_str(), None));
+    for &(path, bytes, sha256, shard) in &entries {
         if path.is_empty() || path.contains("..") || path.starts_with('/') {
             problem(
                 &mut r,
@@ -348,32 +345,32 @@ pub fn verify(dir: &Path) -> VerifyReport {
         let Some((sha, size)) = hash(&mut r, path) else {
             continue;
         };
-        if s["bytes"].as_u64() != Some(size) {
+        if bytes != size {
             problem(
                 &mut r,
                 path,
                 None,
-                format!("{size} bytes, manifest.json says {}", s["bytes"]),
+                format!("{size} bytes, manifest.json says {bytes}"),
             );
         }
-        if s["sha256"].as_str() != Some(sha.as_str()) {
+        if sha256 != sha {
             problem(
                 &mut r,
                 path,
                 None,
-                format!("sha256 {sha} differs from manifest.json ({})", s["sha256"]),
+                format!("sha256 {sha} differs from manifest.json (\"{sha256}\")"),
             );
         }
-        if path == "index.parquet" {
+        let Some(s) = shard else {
             continue;
-        }
+        };
         r.shards += 1;
-        let want = s["samples"].as_u64().unwrap_or(0);
-        let keys = match s["format"].as_str() {
-            Some("webdataset") => std::fs::read(dir.join(path))
+        let want = s.samples;
+        let keys = match s.format.as_str() {
+            "webdataset" => std::fs::read(dir.join(path))
                 .map_err(|e| (None, e.to_string()))
                 .and_then(|b| read_tar(&b)),
-            Some("parquet") => read_parquet_keys(&dir.join(path)).map_err(|e| (None, e)),
+            "parquet" => read_parquet_keys(&dir.join(path)).map_err(|e| (None, e)),
             other => Err((None, format!("unknown shard format {other:?}"))),
         };
         match keys {
@@ -388,37 +385,35 @@ pub fn verify(dir: &Path) -> VerifyReport {
                         format!("{} samples, manifest.json says {want}", keys.len()),
                     );
                 }
-                if keys.first().map(String::as_str) != s["first_key"].as_str()
-                    || keys.last().map(String::as_str) != s["last_key"].as_str()
-                {
+                if keys.first() != Some(&s.first_key) || keys.last() != Some(&s.last_key) {
                     problem(
                         &mut r,
                         path,
                         keys.first().cloned(),
                         format!(
-                            "keys run {:?} … {:?}, manifest.json says {} … {}",
+                            "keys run {:?} … {:?}, manifest.json says {:?} … {:?}",
                             keys.first(),
                             keys.last(),
-                            s["first_key"],
-                            s["last_key"]
+                            s.first_key,
+                            s.last_key
                         ),
                     );
                 }
-                if s["format"] == "webdataset" {
+                if s.format == "webdataset" {
                     total += keys.len() as u64;
                 }
             }
         }
     }
-    let has_tar = shards.iter().any(|s| s["format"] == "webdataset");
-    if has_tar && manifest["samples"].as_u64() != Some(total) {
+    let has_tar = shards.iter().any(|s| s.format == "webdataset");
+    if has_tar && manifest.samples != total {
         problem(
             &mut r,
             "manifest.json",
             None,
             format!(
                 "samples is {}, the tar shards hold {total}",
-                manifest["samples"]
+                manifest.samples
             ),
         );
     }
@@ -426,7 +421,7 @@ pub fn verify(dir: &Path) -> VerifyReport {
         // Without SHA256SUMS, every file must at least be one the manifest accounts for.
         let known: BTreeSet<&str> = entries
             .iter()
-            .map(|e| e.0.as_str())
+            .map(|e| e.0)
             .chain(["manifest.json", "stats.json"])
             .collect();
         for f in &listed {

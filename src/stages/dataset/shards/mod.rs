@@ -130,26 +130,7 @@ impl Serialize for FormatSet {
     }
 }
 
-/// A finished shard file, as the manifest lists it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct ShardEntry {
-    /// File name, relative to the dataset directory.
-    pub path: String,
-    /// The format's name (`webdataset`, `parquet`).
-    pub format: &'static str,
-    /// Split.
-    pub split: String,
-    /// Samples in the shard.
-    pub samples: usize,
-    /// File size.
-    pub bytes: u64,
-    /// sha256 of the file.
-    pub sha256: String,
-    /// First sample key.
-    pub first_key: String,
-    /// Last sample key.
-    pub last_key: String,
-}
+pub use crate::dataset_manifest::ShardEntry;
 
 /// Everything a sample contributes to a shard.
 pub struct SampleRecord {
@@ -256,9 +237,9 @@ impl SplitShards {
             let (bytes, sha256) = w.finish()?;
             self.done.push(ShardEntry {
                 path: shard_name(&self.split, o.n, f.extension()),
-                format: f.name(),
+                format: f.name().into(),
                 split: self.split.clone(),
-                samples: o.samples,
+                samples: o.samples as u64,
                 bytes,
                 sha256,
                 first_key: o.first_key.clone(),
@@ -325,7 +306,14 @@ mod tests {
         let got: Vec<_> = s
             .done
             .iter()
-            .map(|e| (e.path.as_str(), e.format, e.samples, e.first_key.as_str()))
+            .map(|e| {
+                (
+                    e.path.as_str(),
+                    e.format.as_str(),
+                    e.samples,
+                    e.first_key.as_str(),
+                )
+            })
             .collect();
         assert_eq!(
             got,

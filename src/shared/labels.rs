@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use ugv_algo::align::{Miss, Signal};
 use ugv_algo::geo::Polygon;
 
-use super::config::{EnvironmentConfig, SteeringConfig, SteeringSource, StreamClock};
-use super::BuildError;
+use super::DataError;
+use crate::config::dataset::{EnvironmentConfig, SteeringConfig, SteeringSource, StreamClock};
 use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
 use crate::store::reader::Drive;
@@ -33,7 +33,7 @@ pub struct Steering {
 
 impl Steering {
     /// Reads and maps the steering stream of a drive.
-    pub fn load(drive: &Drive, stream: &Stream, cfg: &SteeringConfig) -> Result<Self, BuildError> {
+    pub fn load(drive: &Drive, stream: &Stream, cfg: &SteeringConfig) -> Result<Self, DataError> {
         let col = match (cfg.source, stream.kind) {
             (SteeringSource::Twist, Kind::Twist | Kind::TwistStamped) => {
                 let (lin, ax) = cfg.field.split_once('.').unwrap_or(("angular", "z"));
@@ -41,7 +41,7 @@ impl Steering {
             }
             (SteeringSource::Scalar | SteeringSource::Pwm, Kind::Scalar) => "value".into(),
             (src, kind) => {
-                return Err(BuildError::Drive {
+                return Err(DataError::Drive {
                     path: drive.dir.clone(),
                     detail: format!(
                         "steering stream `{}` holds {kind} messages, which source = \"{}\" cannot read (twist: Twist/TwistStamped; scalar, pwm: Float32/Float64)",
@@ -101,8 +101,8 @@ pub struct Regions {
 }
 
 /// A label file's bytes and sha256 (the manifest records which labels a dataset used).
-fn read_hashed(path: &Path) -> Result<(Vec<u8>, String), BuildError> {
-    let bytes = std::fs::read(path).map_err(|source| BuildError::Io {
+fn read_hashed(path: &Path) -> Result<(Vec<u8>, String), DataError> {
+    let bytes = std::fs::read(path).map_err(|source| DataError::Io {
         path: path.to_path_buf(),
         source,
     })?;
@@ -110,8 +110,8 @@ fn read_hashed(path: &Path) -> Result<(Vec<u8>, String), BuildError> {
     Ok((bytes, sha256))
 }
 
-fn gj_err(path: &Path, what: impl Into<String>) -> BuildError {
-    BuildError::Labels {
+fn gj_err(path: &Path, what: impl Into<String>) -> DataError {
+    DataError::Labels {
         path: path.to_path_buf(),
         detail: what.into(),
     }
@@ -136,7 +136,7 @@ impl Regions {
     /// Loads GeoJSON regions in the ground-truth (map) frame: a feature's
     /// `properties.map_polygon` (metres) when present, else its WGS84 geometry projected
     /// about the collection's `"ugvdata:map_origin"` (lat, lon).
-    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
+    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, DataError> {
         let (bytes, sha256) = read_hashed(path)?;
         let doc: serde_json::Value =
             serde_json::from_slice(&bytes).map_err(|e| gj_err(path, format!("not JSON: {e}")))?;
@@ -266,7 +266,7 @@ pub struct Intervals {
 
 impl Intervals {
     /// Loads the CSV; a header line is recognised by a non-numeric first field.
-    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, BuildError> {
+    pub fn load(path: &Path, cfg: &EnvironmentConfig) -> Result<Self, DataError> {
         let (bytes, sha256) = read_hashed(path)?;
         let text = String::from_utf8(bytes).map_err(|_| gj_err(path, "not UTF-8 text"))?;
         let mut rows = Vec::new();
@@ -349,7 +349,7 @@ impl Track {
         drive: &Drive,
         stream: &Stream,
         cfg: &EnvironmentConfig,
-    ) -> Result<Self, BuildError> {
+    ) -> Result<Self, DataError> {
         let f = drive.read_columns(stream, &["log_time_ns", "header_stamp_ns", "x", "y"])?;
         let t = f.times(true)?;
         let (x, y) = (f.f64("x")?, f.f64("y")?);

@@ -1,6 +1,9 @@
 //! Pipeline configuration (`pipelines/*.toml`): the parts each stage reads, validated with
 //! errors that name the offending key.
 
+pub mod dataset;
+pub mod odometry;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -8,8 +8,8 @@ use ugv_algo::lidar::{
     RangeImage, RangeImageConfig, RangeImager, Scan, ScanAssembler, ScanConfig,
 };
 
-use super::config::{CutAt, LidarConfig, StreamClock};
-use super::BuildError;
+use super::DataError;
+use crate::config::dataset::{CutAt, LidarConfig, StreamClock};
 use crate::store::blob::{BlobReader, BlobRef};
 use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
@@ -60,9 +60,9 @@ impl<'d> ScanSource<'d> {
         stream: &'d Stream,
         cfg: &LidarConfig,
         points: bool,
-    ) -> Result<Self, BuildError> {
+    ) -> Result<Self, DataError> {
         if !matches!(stream.kind, Kind::VelodyneScan | Kind::PcapData) {
-            return Err(BuildError::Drive {
+            return Err(DataError::Drive {
                 path: drive.dir.clone(),
                 detail: format!(
                     "LiDAR stream `{}` holds {} rows; expected Velodyne packets (velodyne_scan or pcap_data)",
@@ -102,7 +102,7 @@ impl<'d> ScanSource<'d> {
 
     /// Decompresses the next chunk of packets on a helper thread while this one assembles
     /// the current: for a pass over the whole stream with the other core idle (the plan).
-    pub fn read_ahead(&mut self) -> Result<(), BuildError> {
+    pub fn read_ahead(&mut self) -> Result<(), DataError> {
         Ok(self.blobs.read_ahead()?)
     }
 
@@ -113,7 +113,7 @@ impl<'d> ScanSource<'d> {
     }
 
     /// Reads the next slice of packet rows into `pending`; false at the end of the table.
-    fn fill(&mut self) -> Result<bool, BuildError> {
+    fn fill(&mut self) -> Result<bool, DataError> {
         if self.next_row >= self.rows {
             return Ok(false);
         }
@@ -143,7 +143,7 @@ impl<'d> ScanSource<'d> {
         Ok(true)
     }
 
-    fn start(&mut self) -> Result<(), BuildError> {
+    fn start(&mut self) -> Result<(), DataError> {
         let mut first = Vec::with_capacity(DETECT_PACKETS);
         for &(r, _) in self.pending.iter().take(DETECT_PACKETS) {
             first.push(self.blobs.get(r)?.to_vec());
@@ -167,8 +167,8 @@ impl<'d> ScanSource<'d> {
         Ok(())
     }
 
-    fn lidar_err(&self, e: ugv_algo::lidar::LidarError) -> BuildError {
-        BuildError::Drive {
+    fn lidar_err(&self, e: ugv_algo::lidar::LidarError) -> DataError {
+        DataError::Drive {
             path: self.drive.table_path(self.stream),
             detail: format!("LiDAR stream `{}`: {e}", self.stream.topic),
         }
@@ -182,7 +182,7 @@ impl<'d> ScanSource<'d> {
     }
 
     /// The next scan, or `None` after the last.
-    pub fn next_scan(&mut self) -> Result<Option<ScanItem>, BuildError> {
+    pub fn next_scan(&mut self) -> Result<Option<ScanItem>, DataError> {
         loop {
             if let Some(scan) = self.ready.pop_front() {
                 let time_ns = scan.meta.last_packet_host_ns.unwrap_or(scan.meta.stamp_ns);
@@ -194,7 +194,7 @@ impl<'d> ScanSource<'d> {
             if self.assembler.is_none() {
                 while self.pending.len() < DETECT_PACKETS && self.fill()? {}
                 if self.pending.is_empty() {
-                    return Err(BuildError::Drive {
+                    return Err(DataError::Drive {
                         path: self.drive.table_path(self.stream),
                         detail: format!("LiDAR stream `{}` has no packets", self.stream.topic),
                     });
@@ -236,16 +236,16 @@ impl<'d> ScanSource<'d> {
 }
 
 /// The range imager (settings + azimuth table) of a scan source.
-pub fn image_config(cfg: &LidarConfig, elevations: Vec<f64>) -> Result<RangeImager, BuildError> {
+pub fn image_config(cfg: &LidarConfig, elevations: Vec<f64>) -> Result<RangeImager, DataError> {
     let mut c = RangeImageConfig::new(elevations);
     c.columns = cfg.columns;
     c.fov_min_deg = -cfg.half_fov_deg;
     c.fov_max_deg = cfg.half_fov_deg;
     c.mounting_yaw_deg = cfg.mounting_yaw_deg;
-    RangeImager::new(c).map_err(|e| BuildError::Config(format!("[dataset.lidar]: {e}")))
+    RangeImager::new(c).map_err(|e| DataError::Config(format!("[dataset.lidar]: {e}")))
 }
 
 /// The range image of a scan.
-pub fn range_image(scan: &Scan, imager: &RangeImager) -> Result<RangeImage, BuildError> {
+pub fn range_image(scan: &Scan, imager: &RangeImager) -> Result<RangeImage, DataError> {
     Ok(imager.image(&scan.points))
 }

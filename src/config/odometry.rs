@@ -8,8 +8,8 @@ use serde::{Deserialize, Serialize};
 use ugv_algo::odometry::fusion::{FilterConfig, SensorConfig, FIELDS};
 use ugv_algo::traj::metrics::{DeltaUnit, PairRule};
 
+use crate::config::dataset::EnvironmentConfig;
 use crate::config::{Role, SectionError};
-use crate::stages::dataset::config::EnvironmentConfig;
 
 /// `[odometry]`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -40,7 +40,41 @@ pub struct OdometryConfig {
     /// Per-segment choice of the best configuration against ground truth.
     pub autolabel: AutolabelSection,
     /// Wall-distance variance from the LiDAR (the steering study's score).
-    pub driving_quality: super::quality::QualityConfig,
+    pub driving_quality: QualityConfig,
+}
+
+/// `[odometry.driving_quality]`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct QualityConfig {
+    /// Compute it (needs a `lidar` stream).
+    pub enabled: bool,
+    /// Points with forward coordinate in this band (m, sensor frame) count as beside the vehicle.
+    pub x_band_m: [f64; 2],
+    /// Height band (m, sensor frame): above the floor, below the ceiling.
+    pub z_band_m: [f64; 2],
+    /// Closer returns are the vehicle itself.
+    pub min_range_m: f64,
+    /// Only scans that cover a full revolution.
+    pub complete_scans_only: bool,
+    /// No wall on a side whose nearest point is further (an open door, a junction).
+    pub max_wall_m: f64,
+    /// Window (s) over which the swept area decides the direction of travel around the route.
+    pub direction_window_s: f64,
+}
+
+impl Default for QualityConfig {
+    fn default() -> Self {
+        QualityConfig {
+            enabled: false,
+            x_band_m: [-0.5, 0.5],
+            z_band_m: [-0.5, 1.0],
+            min_range_m: 0.3,
+            complete_scans_only: true,
+            max_wall_m: 3.0,
+            direction_window_s: 60.0,
+        }
+    }
 }
 
 /// `[odometry.filter]`.
