@@ -79,104 +79,193 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
     // One demo per directory at a time: a second one fails here, naming the first.
     let _lock = crate::output::lock_dir(out, "demo")?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    // The built-in recipes, written out so the user sees (and can edit) what ran.
+    let demo = Demo {
+        out,
+        recipes: write_recipes(out)?,
+        seconds: req.seconds,
+        bar,
+    };
+    let mut steps = Vec::new();
+    for d in DRIVES {
+        let raw = out.join("raw").join(d.name);
+        let drive_dir = out.join("drives").join(d.name);
+        let opts = d.sim_options(req.seconds, seed);
+        steps.push(demo.simulate(&d, &opts, &raw)?);
+        steps.push(demo.ingest(&d, &opts, &raw, &drive_dir)?);
+        if d.world == WorldKind::Corridor {
+            steps.push(demo.lidar(&d, &raw)?);
+        }
+        steps.push(demo.dataset(&d, &raw, &drive_dir)?);
+        steps.push(demo.odometry(&d, &raw, &drive_dir)?);
+    }
+    steps.push(demo.release()?);
+    let report = DemoReport {
+        seed,
+        out: out.display().to_string(),
+        steps,
+        pending_stages: Vec::new(),
+    };
+    let p = out.join("demo.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", p.display()))?;
+    Ok(report)
+}
+
+/// The built-in recipes, written out so the user sees (and can edit) what ran.
+fn write_recipes(out: &Path) -> anyhow::Result<PathBuf> {
     let recipes = out.join("pipelines");
     std::fs::create_dir_all(&recipes).with_context(|| format!("creating {}", recipes.display()))?;
-    let (corridor, campus) = (CORRIDOR_PIPELINE.to_string(), CAMPUS_PIPELINE.to_string());
     for (n, text) in [
-        ("corridor-steering.toml", corridor.as_str()),
-        ("campus-environment.toml", campus.as_str()),
+        ("corridor-steering.toml", CORRIDOR_PIPELINE),
+        ("campus-environment.toml", CAMPUS_PIPELINE),
         ("campus-odometry.toml", ODOMETRY_PIPELINE),
     ] {
         std::fs::write(recipes.join(n), text)
             .with_context(|| format!("writing {}", recipes.join(n).display()))?;
     }
-    let mut steps = Vec::new();
-    let drives: [(&str, WorldKind, &str, &str, &str); 2] = [
-        (
-            "corridor",
-            WorldKind::Corridor,
-            "loop",
-            corridor.as_str(),
-            "corridor-steering.toml",
-        ),
-        (
-            "campus",
-            WorldKind::Campus,
-            "training",
-            campus.as_str(),
-            "campus-environment.toml",
-        ),
-    ];
-    for (name, world, route, pipeline, recipe) in drives {
-        let raw = out.join("raw").join(name);
-        let opts = SimOptions {
-            world,
-            route: route.into(),
-            seconds: req.seconds,
-            seed: seed + if world == WorldKind::Campus { 1 } else { 0 },
+    Ok(recipes)
+}
+
+/// One simulated drive of the demo.
+struct DemoDrive {
+    name: &'static str,
+    world: WorldKind,
+    route: &'static str,
+    /// Its dataset recipe (text and file name).
+    pipeline: &'static str,
+    recipe: &'static str,
+}
+
+const DRIVES: [DemoDrive; 2] = [
+    DemoDrive {
+        name: "corridor",
+        world: WorldKind::Corridor,
+        route: "loop",
+        pipeline: CORRIDOR_PIPELINE,
+        recipe: "corridor-steering.toml",
+    },
+    DemoDrive {
+        name: "campus",
+        world: WorldKind::Campus,
+        route: "training",
+        pipeline: CAMPUS_PIPELINE,
+        recipe: "campus-environment.toml",
+    },
+];
+
+impl DemoDrive {
+    fn campus(&self) -> bool {
+        self.world == WorldKind::Campus
+    }
+
+    /// The corridor as a bag and a pcap, the campus as a bag and an LZ4 MCAP.
+    fn sim_options(&self, seconds: f64, seed: u64) -> SimOptions {
+        SimOptions {
+            world: self.world,
+            route: self.route.into(),
+            seconds,
+            seed: seed + u64::from(self.campus()),
             bag: Some(BagCompression::None),
-            mcap: (world == WorldKind::Campus).then_some(McapCompression::Lz4),
-            pcap: world == WorldKind::Corridor,
+            mcap: self.campus().then_some(McapCompression::Lz4),
+            pcap: !self.campus(),
             ..SimOptions::default()
-        };
-        bar.set_length((req.seconds * 10.0) as u64);
-        bar.set_position(0);
-        bar.set_message(format!("simulating the {name} drive"));
+        }
+    }
+
+    fn spec(&self, drive_dir: &Path) -> dataset::DriveSpec {
+        dataset::DriveSpec {
+            dir: drive_dir.to_path_buf(),
+            route: self.campus().then(|| self.route.to_string()),
+        }
+    }
+}
+
+/// Where the demo writes and how it shows progress.
+struct Demo<'a> {
+    out: &'a Path,
+    recipes: PathBuf,
+    seconds: f64,
+    bar: &'a ProgressBar,
+}
+
+impl Demo<'_> {
+    /// Runs one step with the bar showing `what`, and times it.
+    fn step(
+        &self,
+        what: String,
+        stage: &str,
+        d: &DemoDrive,
+        output: &Path,
+        f: impl FnOnce() -> anyhow::Result<String>,
+    ) -> anyhow::Result<DemoStep> {
+        self.bar.set_message(what.clone());
         let t = std::time::Instant::now();
-        let rep = simulate::simulate(&opts, &raw, true, &|s| bar.set_position((s * 10.0) as u64))
-            .with_context(|| format!("simulating the {name} drive"))?;
-        let msgs: u64 = rep.summary.messages.values().sum();
-        steps.push(DemoStep {
-            stage: "simulate".into(),
-            drive: name.into(),
-            output: raw.display().to_string(),
-            result: format!(
+        let result = f().context(what)?;
+        Ok(DemoStep {
+            stage: stage.into(),
+            drive: d.name.into(),
+            output: output.display().to_string(),
+            result,
+            seconds: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    fn simulate(&self, d: &DemoDrive, opts: &SimOptions, raw: &Path) -> anyhow::Result<DemoStep> {
+        self.bar.set_length((self.seconds * 10.0) as u64);
+        self.bar.set_position(0);
+        let what = format!("simulating the {} drive", d.name);
+        self.step(what, "simulate", d, raw, || {
+            let rep = simulate::simulate(opts, raw, true, &|s| {
+                self.bar.set_position((s * 10.0) as u64)
+            })?;
+            let msgs: u64 = rep.summary.messages.values().sum();
+            Ok(format!(
                 "{:.0} s, {:.0} m driven, {msgs} messages, {} LiDAR packets, {} files",
-                req.seconds,
+                self.seconds,
                 rep.summary.distance_m,
                 rep.summary.lidar_packets,
                 rep.outputs.len()
-            ),
-            seconds: t.elapsed().as_secs_f64(),
-        });
+            ))
+        })
+    }
 
-        bar.set_message(format!("ingesting the {name} drive"));
-        let t = std::time::Instant::now();
-        let config = PipelineConfig::parse(pipeline).map_err(anyhow::Error::msg)?;
-        let mut inputs = vec![raw.join("drive.bag")];
-        if opts.pcap {
-            inputs.push(raw.join("velodyne.pcap"));
-        }
-        let drive_dir = out.join("drives").join(name);
-        let o = ingest::ingest(
-            &ingest::IngestRequest {
-                inputs: &inputs,
-                out: &drive_dir,
-                config: &config.ingest,
-                topics: None,
-                force: true,
-            },
-            &ProgressBar::hidden(),
-        )
-        .with_context(|| format!("ingesting the {name} drive"))?;
-        let rows: u64 = o.manifest.streams.values().map(|s| s.count).sum();
-        steps.push(DemoStep {
-            stage: "ingest".into(),
-            drive: name.into(),
-            output: drive_dir.display().to_string(),
-            result: format!(
+    fn ingest(
+        &self,
+        d: &DemoDrive,
+        opts: &SimOptions,
+        raw: &Path,
+        drive_dir: &Path,
+    ) -> anyhow::Result<DemoStep> {
+        let what = format!("ingesting the {} drive", d.name);
+        self.step(what, "ingest", d, drive_dir, || {
+            let config = PipelineConfig::parse(d.pipeline).map_err(anyhow::Error::msg)?;
+            let mut inputs = vec![raw.join("drive.bag")];
+            if opts.pcap {
+                inputs.push(raw.join("velodyne.pcap"));
+            }
+            let o = ingest::ingest(
+                &ingest::IngestRequest {
+                    inputs: &inputs,
+                    out: drive_dir,
+                    config: &config.ingest,
+                    topics: None,
+                    force: true,
+                },
+                &ProgressBar::hidden(),
+            )?;
+            let rows: u64 = o.manifest.streams.values().map(|s| s.count).sum();
+            Ok(format!(
                 "{} streams, {rows} messages, lossy: {}",
                 o.manifest.streams.len(),
                 o.manifest.lossy
-            ),
-            seconds: t.elapsed().as_secs_f64(),
-        });
+            ))
+        })
+    }
 
-        if world == WorldKind::Corridor {
-            bar.set_message("decoding LiDAR scans and range images");
-            let t = std::time::Instant::now();
-            let lidar_dir = out.join("lidar").join(name);
+    fn lidar(&self, d: &DemoDrive, raw: &Path) -> anyhow::Result<DemoStep> {
+        let lidar_dir = self.out.join("lidar").join(d.name);
+        let what = format!("decoding the {} LiDAR", d.name);
+        self.step(what, "lidar", d, &lidar_dir, || {
             let lo = lidar::export(&lidar::LidarRequest {
                 input: raw.join("velodyne.pcap"),
                 out: lidar_dir.clone(),
@@ -194,151 +283,131 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
                 format: lidar::ExportFormat::Png,
                 limit: Some(20),
                 force: true,
-            })
-            .context("decoding the corridor LiDAR")?;
+            })?;
             let complete = lo.scans.iter().filter(|s| s.complete).count();
-            steps.push(DemoStep {
-                stage: "lidar".into(),
-                drive: name.into(),
-                output: lidar_dir.display().to_string(),
-                result: format!(
-                    "{} scans ({complete} complete) as 16×900 range images (PNG)",
-                    lo.scans.len()
-                ),
-                seconds: t.elapsed().as_secs_f64(),
-            });
-        }
-
-        bar.set_message(format!("building the {name} dataset"));
-        let t = std::time::Instant::now();
-        let ds_dir = out.join("datasets").join(name);
-        let o = dataset::build(&dataset::BuildRequest {
-            pipeline: recipes.join(recipe),
-            drives: vec![dataset::DriveSpec {
-                dir: drive_dir.clone(),
-                route: (world == WorldKind::Campus).then(|| route.to_string()),
-            }],
-            out: ds_dir.clone(),
-            format: dataset::shards::FormatSet::all(),
-            labels: (world == WorldKind::Campus).then(|| raw.join("regions.geojson")),
-            force: true,
-            progress: false,
+            Ok(format!(
+                "{} scans ({complete} complete) as 16×900 range images (PNG)",
+                lo.scans.len()
+            ))
         })
-        .with_context(|| format!("building the {name} dataset"))?;
-        let splits: Vec<String> = o.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        let dropped: u64 = o.dropped.values().sum();
-        steps.push(DemoStep {
-            stage: "build-dataset".into(),
-            drive: name.into(),
-            output: ds_dir.display().to_string(),
-            result: format!(
+    }
+
+    fn dataset(&self, d: &DemoDrive, raw: &Path, drive_dir: &Path) -> anyhow::Result<DemoStep> {
+        let ds_dir = self.out.join("datasets").join(d.name);
+        let what = format!("building the {} dataset", d.name);
+        self.step(what, "build-dataset", d, &ds_dir, || {
+            let o = dataset::build(&dataset::BuildRequest {
+                pipeline: self.recipes.join(d.recipe),
+                drives: vec![d.spec(drive_dir)],
+                out: ds_dir.clone(),
+                format: dataset::shards::FormatSet::all(),
+                labels: d.campus().then(|| raw.join("regions.geojson")),
+                force: true,
+                progress: false,
+            })?;
+            let splits: Vec<String> = o.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let dropped: u64 = o.dropped.values().sum();
+            Ok(format!(
                 "{} samples ({}), {dropped} dropped, {} shards (WebDataset + Parquet)",
                 o.samples,
                 splits.join(", "),
                 o.shards.len()
-            ),
-            seconds: t.elapsed().as_secs_f64(),
-        });
+            ))
+        })
+    }
 
-        bar.set_message(format!("evaluating the {name} odometry"));
-        let t = std::time::Instant::now();
-        let rep_dir = out.join("reports").join(name);
-        let campus = world == WorldKind::Campus;
-        let o = odometry::drive::evaluate(&odometry::drive::Request {
-            pipeline: recipes.join(if campus {
+    fn odometry(&self, d: &DemoDrive, raw: &Path, drive_dir: &Path) -> anyhow::Result<DemoStep> {
+        let rep_dir = self.out.join("reports").join(d.name);
+        let what = format!("evaluating the {} odometry", d.name);
+        self.step(what, "evaluate-odometry", d, &rep_dir, || {
+            let recipe = if d.campus() {
                 "campus-odometry.toml"
             } else {
-                recipe
-            }),
-            drives: vec![dataset::DriveSpec {
-                dir: drive_dir.clone(),
-                route: campus.then(|| route.to_string()),
-            }],
-            out: rep_dir.clone(),
-            labels: campus.then(|| raw.join("regions.geojson")),
-            predictions: None,
-            // The study's 10 s pairs, shortened for demo drives too short to hold them.
-            rule: (req.seconds < 30.0).then(|| ugv_algo::traj::metrics::PairRule {
-                delta: req.seconds / 3.0,
-                unit: ugv_algo::traj::metrics::DeltaUnit::Seconds,
-                all_pairs: true,
-                rel_tol: 0.1,
-            }),
-            t_max_diff: 0.01,
-            force: true,
+                d.recipe
+            };
+            let o = odometry::drive::evaluate(&odometry::drive::Request {
+                pipeline: self.recipes.join(recipe),
+                drives: vec![d.spec(drive_dir)],
+                out: rep_dir.clone(),
+                labels: d.campus().then(|| raw.join("regions.geojson")),
+                predictions: None,
+                // The study's 10 s pairs, shortened for demo drives too short to hold them.
+                rule: (self.seconds < 30.0).then(|| ugv_algo::traj::metrics::PairRule {
+                    delta: self.seconds / 3.0,
+                    unit: ugv_algo::traj::metrics::DeltaUnit::Seconds,
+                    all_pairs: true,
+                    rel_tol: 0.1,
+                }),
+                t_max_diff: 0.01,
+                force: true,
+            })?;
+            Ok(odometry_line(&o.summary))
         })
-        .with_context(|| format!("evaluating the {name} odometry"))?;
-        let d = &o.summary["drives"][0];
-        let mut parts: Vec<String> = d["methods"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|m| {
-                format!(
-                    "{} {:.2}",
-                    m["method"].as_str().unwrap_or(""),
-                    m["rpe"]["trans_m"]["mean"].as_f64().unwrap_or(f64::NAN)
-                )
-            })
-            .collect();
-        let delta = o.summary["metric"]["delta"].as_f64().unwrap_or(10.0);
-        parts[0] = format!("RPE {delta:.3} s (m): {}", parts[0]);
-        if let Some(q) = d["driving_quality"]["all"].as_object() {
-            parts.push(format!(
-                "wall-distance variance L {:.4} / R {:.4} m²",
-                q["left"]["variance_m2"].as_f64().unwrap_or(f64::NAN),
-                q["right"]["variance_m2"].as_f64().unwrap_or(f64::NAN)
-            ));
-        }
-        steps.push(DemoStep {
-            stage: "evaluate-odometry".into(),
-            drive: name.into(),
-            output: rep_dir.display().to_string(),
-            result: parts.join(", "),
-            seconds: t.elapsed().as_secs_f64(),
-        });
     }
-    bar.set_message("releasing the corridor dataset");
-    let t = std::time::Instant::now();
-    let rels = out.join("releases");
-    if rels.exists() {
-        std::fs::remove_dir_all(&rels).with_context(|| format!("clearing {}", rels.display()))?;
+
+    /// Releases the corridor dataset (an earlier demo's release is replaced) and verifies it.
+    fn release(&self) -> anyhow::Result<DemoStep> {
+        let rels = self.out.join("releases");
+        let what = "releasing the corridor dataset".to_string();
+        let mut path = None;
+        let mut step = self.step(what, "release", &DRIVES[0], &rels, || {
+            if rels.exists() {
+                std::fs::remove_dir_all(&rels)
+                    .with_context(|| format!("clearing {}", rels.display()))?;
+            }
+            let o = release::release(&release::ReleaseRequest {
+                dataset: self.out.join("datasets").join("corridor"),
+                version: "0.1.0".into(),
+                out: rels.clone(),
+                previous: None,
+                license: Some("CC0-1.0".into()),
+                license_file: None,
+                name: None,
+            })?;
+            let v = release::verify::verify(Path::new(&o.path));
+            path = Some(o.path.clone());
+            Ok(format!(
+                "{} {}: {} files, SHA256SUMS sha256 {}…; verify: {}",
+                o.name,
+                o.version,
+                o.files,
+                &o.sums_sha256[..12],
+                if v.ok { "OK" } else { "FAILED" }
+            ))
+        })?;
+        // The release's own directory, not the directory of releases.
+        step.output = path.expect("set by a release that succeeded");
+        Ok(step)
     }
-    let o = release::release(&release::ReleaseRequest {
-        dataset: out.join("datasets").join("corridor"),
-        version: "0.1.0".into(),
-        out: rels.clone(),
-        previous: None,
-        license: Some("CC0-1.0".into()),
-        license_file: None,
-        name: None,
-    })
-    .context("releasing the corridor dataset")?;
-    let v = release::verify::verify(Path::new(&o.path));
-    steps.push(DemoStep {
-        stage: "release".into(),
-        drive: "corridor".into(),
-        output: o.path.clone(),
-        result: format!(
-            "{} {}: {} files, SHA256SUMS sha256 {}…; verify: {}",
-            o.name,
-            o.version,
-            o.files,
-            &o.sums_sha256[..12],
-            if v.ok { "OK" } else { "FAILED" }
-        ),
-        seconds: t.elapsed().as_secs_f64(),
-    });
-    let report = DemoReport {
-        seed,
-        out: out.display().to_string(),
-        steps,
-        pending_stages: Vec::new(),
-    };
-    let p = out.join("demo.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&report)? + "\n")
-        .with_context(|| format!("writing {}", p.display()))?;
-    Ok(report)
+}
+
+/// RPE per method and the wall-distance variances, from an odometry report.
+fn odometry_line(summary: &serde_json::Value) -> String {
+    let d = &summary["drives"][0];
+    let mut parts: Vec<String> = d["methods"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|m| {
+            format!(
+                "{} {:.2}",
+                m["method"].as_str().unwrap_or(""),
+                m["rpe"]["trans_m"]["mean"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .collect();
+    let delta = summary["metric"]["delta"].as_f64().unwrap_or(10.0);
+    if let Some(first) = parts.first_mut() {
+        *first = format!("RPE {delta:.3} s (m): {first}");
+    }
+    if let Some(q) = d["driving_quality"]["all"].as_object() {
+        parts.push(format!(
+            "wall-distance variance L {:.4} / R {:.4} m²",
+            q["left"]["variance_m2"].as_f64().unwrap_or(f64::NAN),
+            q["right"]["variance_m2"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    parts.join(", ")
 }
 
 /// Human-readable demo summary.

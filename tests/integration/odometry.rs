@@ -577,7 +577,9 @@ fn drive_form_names_what_is_missing() {
     let d = tempdir();
     let (_, store) = campus(d.path(), "training", "20");
     let bad = d.path().join("bad.toml");
-    let sensor = |role: &str| format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n");
+    let sensor = |role: &str| {
+        format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n")
+    };
     std::fs::write(&bad, sensor("gnss")).unwrap();
     let (code, _, e) = run_text(&[
         "evaluate-odometry",

@@ -198,236 +198,28 @@ pub fn read_tar(bytes: &[u8]) -> Result<Vec<String>, (Option<String>, String)> {
 
 /// Checks `dir` (a release with SHA256SUMS, or a dataset directory).
 pub fn verify(dir: &Path) -> VerifyReport {
-    let mut r = VerifyReport {
-        schema: SCHEMA,
-        path: dir.display().to_string(),
-        kind: "dataset",
-        files: 0,
-        bytes: 0,
-        shards: 0,
-        samples: 0,
-        problems: Vec::new(),
-        ok: false,
-    };
-    let problem = |r: &mut VerifyReport, file: &str, sample: Option<String>, detail: String| {
-        r.problems.push(Problem {
-            file: file.to_string(),
-            sample,
-            detail,
-        });
-    };
+    let mut c = Checker::new(dir);
     let listed = match files_under(dir) {
         Ok(f) => f,
         Err(e) => {
-            problem(&mut r, ".", None, format!("cannot list the directory: {e}"));
-            return r;
+            c.problem(".", None, format!("cannot list the directory: {e}"));
+            return c.r;
         }
     };
-    let mut hashes: BTreeMap<String, (String, u64)> = BTreeMap::new();
-    let mut hash = |r: &mut VerifyReport, f: &str| -> Option<(String, u64)> {
-        if let Some(h) = hashes.get(f) {
-            return Some(h.clone());
-        }
-        match sha256_file(&dir.join(f)) {
-            Ok(h) => {
-                r.files += 1;
-                r.bytes += h.1;
-                hashes.insert(f.to_string(), h.clone());
-                Some(h)
-            }
-            Err(e) => {
-                r.problems.push(Problem {
-                    file: f.to_string(),
-                    sample: None,
-                    detail: format!("cannot read: {e}"),
-                });
-                None
-            }
-        }
+    if dir.join("SHA256SUMS").is_file() {
+        c.r.kind = "release";
+        c.check_sums(&listed);
+    }
+    let Some(manifest) = c.read_manifest() else {
+        return c.finish();
     };
-    let sums_path = dir.join("SHA256SUMS");
-    if sums_path.is_file() {
-        r.kind = "release";
-        match std::fs::read_to_string(&sums_path)
-            .map_err(|e| (0, e.to_string()))
-            .and_then(|t| parse_sums(&t))
-        {
-            Err((line, d)) => problem(&mut r, "SHA256SUMS", None, format!("line {line}: {d}")),
-            Ok(sums) => {
-                let on_disk: BTreeSet<&String> = listed.iter().collect();
-                for (f, want) in &sums {
-                    if !on_disk.contains(f) {
-                        problem(&mut r, f, None, "listed in SHA256SUMS but missing".into());
-                        continue;
-                    }
-                    if let Some((got, _)) = hash(&mut r, f) {
-                        if &got != want {
-                            problem(
-                                &mut r,
-                                f,
-                                None,
-                                format!("sha256 {got} differs from SHA256SUMS ({want})"),
-                            );
-                        }
-                    }
-                }
-                for f in &listed {
-                    if f != "SHA256SUMS" && !sums.contains_key(f) {
-                        problem(
-                            &mut r,
-                            f,
-                            None,
-                            "not listed in SHA256SUMS (an extra file)".into(),
-                        );
-                    }
-                }
-            }
-        }
-    }
-    let manifest = match std::fs::read(dir.join("manifest.json"))
-        .map_err(|e| format!("unreadable: {e}"))
-        .and_then(|b| DatasetManifest::parse(&b))
-    {
-        Ok(m) => m,
-        Err(e) => {
-            problem(&mut r, "manifest.json", None, e);
-            r.ok = r.problems.is_empty();
-            return r;
-        }
-    };
-    match std::fs::read(dir.join("stats.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|b| serde_json::from_slice::<DatasetStats>(&b).map_err(|e| e.to_string()))
-    {
-        Ok(s) if s.inputs_hash == manifest.inputs_hash => {}
-        Ok(s) => problem(
-            &mut r,
-            "stats.json",
-            None,
-            format!(
-                "inputs hash {} is not the manifest's ({})",
-                s.inputs_hash, manifest.inputs_hash
-            ),
-        ),
-        Err(e) => problem(&mut r, "stats.json", None, format!("unreadable: {e}")),
-    }
-    let mut total = 0u64;
-    let shards = &manifest.shards;
-    if shards.is_empty() {
-        problem(&mut r, "manifest.json", None, "lists no shards".into());
-    }
-    // (path, bytes, sha256, the shard when it is one)
-    let mut entries: Vec<(&str, u64, &str, Option<&ShardEntry>)> = shards
-        .iter()
-        .map(|s| (s.path.as_str(), s.bytes, s.sha256.as_str(), Some(s)))
-        .collect();
-    let ix = &manifest.sample_index;
-    entries.push((ix.path.as_str(), ix.bytes, ix.sha256.as_str(), None));
-    for &(path, bytes, sha256, shard) in &entries {
-        if path.is_empty() || path.contains("..") || path.starts_with('/') {
-            problem(
-                &mut r,
-                "manifest.json",
-                None,
-                format!("bad shard path `{path}`"),
-            );
-            continue;
-        }
-        if !dir.join(path).is_file() {
-            problem(
-                &mut r,
-                path,
-                None,
-                "listed in manifest.json but missing".into(),
-            );
-            continue;
-        }
-        let Some((sha, size)) = hash(&mut r, path) else {
-            continue;
-        };
-        if bytes != size {
-            problem(
-                &mut r,
-                path,
-                None,
-                format!("{size} bytes, manifest.json says {bytes}"),
-            );
-        }
-        if sha256 != sha {
-            problem(
-                &mut r,
-                path,
-                None,
-                format!("sha256 {sha} differs from manifest.json (\"{sha256}\")"),
-            );
-        }
-        let Some(s) = shard else {
-            continue;
-        };
-        r.shards += 1;
-        let want = s.samples;
-        let keys = match s.format.as_str() {
-            "webdataset" => std::fs::read(dir.join(path))
-                .map_err(|e| (None, e.to_string()))
-                .and_then(|b| read_tar(&b)),
-            "parquet" => read_parquet_keys(&dir.join(path)).map_err(|e| (None, e)),
-            other => Err((None, format!("unknown shard format {other:?}"))),
-        };
-        match keys {
-            Err((sample, d)) => problem(&mut r, path, sample, d),
-            Ok(keys) => {
-                r.samples += keys.len() as u64;
-                if keys.len() as u64 != want {
-                    problem(
-                        &mut r,
-                        path,
-                        keys.last().cloned(),
-                        format!("{} samples, manifest.json says {want}", keys.len()),
-                    );
-                }
-                if keys.first() != Some(&s.first_key) || keys.last() != Some(&s.last_key) {
-                    problem(
-                        &mut r,
-                        path,
-                        keys.first().cloned(),
-                        format!(
-                            "keys run {:?} … {:?}, manifest.json says {:?} … {:?}",
-                            keys.first(),
-                            keys.last(),
-                            s.first_key,
-                            s.last_key
-                        ),
-                    );
-                }
-                if s.format == "webdataset" {
-                    total += keys.len() as u64;
-                }
-            }
-        }
-    }
-    let has_tar = shards.iter().any(|s| s.format == "webdataset");
-    if has_tar && manifest.samples != total {
-        problem(
-            &mut r,
-            "manifest.json",
-            None,
-            format!(
-                "samples is {}, the tar shards hold {total}",
-                manifest.samples
-            ),
-        );
-    }
-    if r.kind == "dataset" {
+    c.check_stats(&manifest);
+    let known = c.check_manifest_files(&manifest);
+    if c.r.kind == "dataset" {
         // Without SHA256SUMS, every file must at least be one the manifest accounts for.
-        let known: BTreeSet<&str> = entries
-            .iter()
-            .map(|e| e.0)
-            .chain(["manifest.json", "stats.json"])
-            .collect();
         for f in &listed {
             if !known.contains(f.as_str()) {
-                problem(
-                    &mut r,
+                c.problem(
                     f,
                     None,
                     "not part of the dataset (not in manifest.json)".into(),
@@ -435,8 +227,249 @@ pub fn verify(dir: &Path) -> VerifyReport {
             }
         }
     }
-    r.ok = r.problems.is_empty();
-    r
+    c.finish()
+}
+
+/// The report being filled, and each file's sha256 once read (a file is hashed once even when
+/// SHA256SUMS and the manifest both list it).
+struct Checker<'a> {
+    dir: &'a Path,
+    r: VerifyReport,
+    hashes: BTreeMap<String, (String, u64)>,
+}
+
+impl<'a> Checker<'a> {
+    fn new(dir: &'a Path) -> Self {
+        Checker {
+            dir,
+            r: VerifyReport {
+                schema: SCHEMA,
+                path: dir.display().to_string(),
+                kind: "dataset",
+                files: 0,
+                bytes: 0,
+                shards: 0,
+                samples: 0,
+                problems: Vec::new(),
+                ok: false,
+            },
+            hashes: BTreeMap::new(),
+        }
+    }
+
+    fn problem(&mut self, file: &str, sample: Option<String>, detail: String) {
+        self.r.problems.push(Problem {
+            file: file.to_string(),
+            sample,
+            detail,
+        });
+    }
+
+    fn finish(mut self) -> VerifyReport {
+        self.r.ok = self.r.problems.is_empty();
+        self.r
+    }
+
+    /// sha256 and size of `f`, or a problem when it cannot be read.
+    fn hash(&mut self, f: &str) -> Option<(String, u64)> {
+        if let Some(h) = self.hashes.get(f) {
+            return Some(h.clone());
+        }
+        match sha256_file(&self.dir.join(f)) {
+            Ok(h) => {
+                self.r.files += 1;
+                self.r.bytes += h.1;
+                self.hashes.insert(f.to_string(), h.clone());
+                Some(h)
+            }
+            Err(e) => {
+                self.problem(f, None, format!("cannot read: {e}"));
+                None
+            }
+        }
+    }
+
+    /// Every file against SHA256SUMS: none missing, none extra, none changed.
+    fn check_sums(&mut self, listed: &[String]) {
+        let sums = match std::fs::read_to_string(self.dir.join("SHA256SUMS"))
+            .map_err(|e| (0, e.to_string()))
+            .and_then(|t| parse_sums(&t))
+        {
+            Ok(sums) => sums,
+            Err((line, d)) => {
+                return self.problem("SHA256SUMS", None, format!("line {line}: {d}"));
+            }
+        };
+        let on_disk: BTreeSet<&String> = listed.iter().collect();
+        for (f, want) in &sums {
+            if !on_disk.contains(f) {
+                self.problem(f, None, "listed in SHA256SUMS but missing".into());
+                continue;
+            }
+            if let Some((got, _)) = self.hash(f) {
+                if &got != want {
+                    self.problem(
+                        f,
+                        None,
+                        format!("sha256 {got} differs from SHA256SUMS ({want})"),
+                    );
+                }
+            }
+        }
+        for f in listed {
+            if f != "SHA256SUMS" && !sums.contains_key(f) {
+                self.problem(f, None, "not listed in SHA256SUMS (an extra file)".into());
+            }
+        }
+    }
+
+    fn read_manifest(&mut self) -> Option<DatasetManifest> {
+        match std::fs::read(self.dir.join("manifest.json"))
+            .map_err(|e| format!("unreadable: {e}"))
+            .and_then(|b| DatasetManifest::parse(&b))
+        {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.problem("manifest.json", None, e);
+                None
+            }
+        }
+    }
+
+    /// stats.json parses and belongs to this manifest.
+    fn check_stats(&mut self, manifest: &DatasetManifest) {
+        match std::fs::read(self.dir.join("stats.json"))
+            .map_err(|e| e.to_string())
+            .and_then(|b| serde_json::from_slice::<DatasetStats>(&b).map_err(|e| e.to_string()))
+        {
+            Ok(s) if s.inputs_hash == manifest.inputs_hash => {}
+            Ok(s) => self.problem(
+                "stats.json",
+                None,
+                format!(
+                    "inputs hash {} is not the manifest's ({})",
+                    s.inputs_hash, manifest.inputs_hash
+                ),
+            ),
+            Err(e) => self.problem("stats.json", None, format!("unreadable: {e}")),
+        }
+    }
+
+    /// Every shard and the sample index against the manifest (size, sha256, keys); returns
+    /// the files the manifest accounts for.
+    fn check_manifest_files<'m>(&mut self, manifest: &'m DatasetManifest) -> BTreeSet<&'m str> {
+        let shards = &manifest.shards;
+        if shards.is_empty() {
+            self.problem("manifest.json", None, "lists no shards".into());
+        }
+        // (path, bytes, sha256, the shard when it is one)
+        let mut entries: Vec<(&str, u64, &str, Option<&ShardEntry>)> = shards
+            .iter()
+            .map(|s| (s.path.as_str(), s.bytes, s.sha256.as_str(), Some(s)))
+            .collect();
+        let ix = &manifest.sample_index;
+        entries.push((ix.path.as_str(), ix.bytes, ix.sha256.as_str(), None));
+        let mut tar_samples = 0u64;
+        for &(path, bytes, sha256, shard) in &entries {
+            if !self.check_file(path, bytes, sha256) {
+                continue;
+            }
+            if let Some(s) = shard {
+                let n = self.check_shard(s);
+                if s.format == "webdataset" {
+                    tar_samples += n;
+                }
+            }
+        }
+        let has_tar = shards.iter().any(|s| s.format == "webdataset");
+        if has_tar && manifest.samples != tar_samples {
+            self.problem(
+                "manifest.json",
+                None,
+                format!(
+                    "samples is {}, the tar shards hold {tar_samples}",
+                    manifest.samples
+                ),
+            );
+        }
+        entries
+            .iter()
+            .map(|e| e.0)
+            .chain(["manifest.json", "stats.json"])
+            .collect()
+    }
+
+    /// A listed file is there with its size and sha256; false when it cannot be read at all.
+    fn check_file(&mut self, path: &str, bytes: u64, sha256: &str) -> bool {
+        if path.is_empty() || path.contains("..") || path.starts_with('/') {
+            self.problem("manifest.json", None, format!("bad shard path `{path}`"));
+            return false;
+        }
+        if !self.dir.join(path).is_file() {
+            self.problem(path, None, "listed in manifest.json but missing".into());
+            return false;
+        }
+        let Some((sha, size)) = self.hash(path) else {
+            return false;
+        };
+        if bytes != size {
+            self.problem(
+                path,
+                None,
+                format!("{size} bytes, manifest.json says {bytes}"),
+            );
+        }
+        if sha256 != sha {
+            self.problem(
+                path,
+                None,
+                format!("sha256 {sha} differs from manifest.json (\"{sha256}\")"),
+            );
+        }
+        true
+    }
+
+    /// Re-reads a shard's keys with its format's reader; returns how many it holds.
+    fn check_shard(&mut self, s: &ShardEntry) -> u64 {
+        self.r.shards += 1;
+        let path = self.dir.join(&s.path);
+        let keys = match s.format.as_str() {
+            "webdataset" => std::fs::read(&path)
+                .map_err(|e| (None, e.to_string()))
+                .and_then(|b| read_tar(&b)),
+            "parquet" => read_parquet_keys(&path).map_err(|e| (None, e)),
+            other => Err((None, format!("unknown shard format {other:?}"))),
+        };
+        let keys = match keys {
+            Ok(keys) => keys,
+            Err((sample, d)) => {
+                self.problem(&s.path, sample, d);
+                return 0;
+            }
+        };
+        self.r.samples += keys.len() as u64;
+        if keys.len() as u64 != s.samples {
+            self.problem(
+                &s.path,
+                keys.last().cloned(),
+                format!("{} samples, manifest.json says {}", keys.len(), s.samples),
+            );
+        }
+        if keys.first() != Some(&s.first_key) || keys.last() != Some(&s.last_key) {
+            self.problem(
+                &s.path,
+                keys.first().cloned(),
+                format!(
+                    "keys run {:?} … {:?}, manifest.json says {:?} … {:?}",
+                    keys.first(),
+                    keys.last(),
+                    s.first_key,
+                    s.last_key
+                ),
+            );
+        }
+        keys.len() as u64
+    }
 }
 
 fn read_parquet_keys(p: &Path) -> Result<Vec<String>, String> {
