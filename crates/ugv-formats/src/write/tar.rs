@@ -2,6 +2,10 @@
 //!
 //! Every member is a regular file with mode 0644, owner 0:0 and mtime 0, so the same members
 //! give the same bytes on any machine; the archive ends with the two zero blocks tar expects.
+//!
+//! Not the `tar` crate: its headers differ from these in the checksum field's spelling only
+//! (seven digits and a NUL against six, a NUL and a space), and published shards must keep
+//! their bytes; docs/architecture.md (Decisions) and `tests/tar_crate.rs` have the details.
 
 use std::io::{self, Write};
 
