@@ -62,11 +62,10 @@ fn first_chunk(b: &[u8]) -> (usize, usize, u64) {
 /// expected) and exit 3, as `--scan` and `ingest` do.
 #[test]
 fn regression_info_trusts_index_over_damaged_chunk_header() {
-    let d = tempdir();
+    let d = Dir::new();
     let src = fixtures().join("peer-written/ros1.bag");
     let clean = std::fs::read(&src).unwrap();
-    let (code, v) = run_json(&["info", src.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 0);
+    let v = ugv!["info", src, "--json"].ok().json();
     let total = v["messages"].as_u64().unwrap();
     assert_eq!(total, 224);
     let (pos, hlen, in_chunk) = first_chunk(&clean);
@@ -75,9 +74,8 @@ fn regression_info_trusts_index_over_damaged_chunk_header() {
         let bag = damaged_copy(&src, d.path(), &format!("{tag}.bag"), |b| {
             b[at..at + 4].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes())
         });
-        let path = bag.to_str().unwrap();
-        let (code, out, err) = run_text(&["info", path]);
-        assert_eq!(code, 3, "{tag}: {out}{err}");
+        let path = bag.display().to_string();
+        let out = ugv!["info", path].code(3).stdout;
         assert!(!out.contains("none found"), "{tag}: {out}");
         // Regression: the bag has an index (contradicted by the chunk), so "no index" was wrong.
         assert!(
@@ -110,12 +108,10 @@ fn regression_info_trusts_index_over_damaged_chunk_header() {
             )),
             "{tag}: {out}"
         );
-        let (code, v) = run_json(&["info", path, "--json"]);
-        assert_eq!(code, 3);
+        let v = ugv!["info", path, "--json"].code(3).json();
         assert_eq!(v["lossy"], true);
         assert_eq!(v["messages"].as_u64(), Some(total - in_chunk));
-        let (code, v) = run_json(&["info", path, "--json", "--scan"]);
-        assert_eq!(code, 3);
+        let v = ugv!["info", path, "--json", "--scan"].code(3).json();
         assert_eq!(v["messages"].as_u64(), Some(total - in_chunk));
     }
 }
@@ -132,16 +128,15 @@ fn ten_messages() -> PathBuf {
 /// chunk is lost, named, and the exit code is 3.
 #[test]
 fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
-    let d = tempdir();
+    let d = Dir::new();
     // The chunk record starts right after the magic (8) and the header record (17).
     let at = 25;
     let bad = damaged_copy(&ten_messages(), d.path(), "garbled.mcap", |b| {
         assert_eq!(b[at], 0x06, "a chunk record");
         b[at + 1..at + 9].copy_from_slice(&0x7FFF_FFFFu64.to_le_bytes());
     });
-    let path = bad.to_str().unwrap();
-    let (code, v) = run_json(&["info", path, "--json", "--scan"]);
-    assert_eq!(code, 0, "{v}");
+    let path = bad.display().to_string();
+    let v = ugv!["info", path, "--json", "--scan"].ok().json();
     assert_eq!(v["lossy"], false);
     assert_eq!(v["messages"], 10);
     // The conformance file's messages are out of time order on purpose: that is listed too.
@@ -162,9 +157,9 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         )) && p.ends_with("nothing was lost (recovered)"),
         "{p}"
     );
-    let out = d.path().join("store");
-    let (code, _, err) = run_text(&["ingest", path, "--out", out.to_str().unwrap()]);
-    assert_eq!(code, 0, "nothing was lost: {err}");
+    let out = d.join("store");
+    let o = ugv!["ingest", path, "--out", out].run();
+    assert_eq!(o.code, 0, "nothing was lost: {}", o.stderr);
 
     // The chunk header's compressed size garbled as well: no chunk agrees with the index.
     let lost = damaged_copy(&ten_messages(), d.path(), "lost.mcap", |b| {
@@ -173,9 +168,8 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         let size_at = at + 41 + comp_len;
         b[size_at..size_at + 8].copy_from_slice(&1u64.to_le_bytes());
     });
-    let path = lost.to_str().unwrap();
-    let (code, v) = run_json(&["info", path, "--json", "--scan"]);
-    assert_eq!(code, 3, "{v}");
+    let path = lost.display().to_string();
+    let v = ugv!["info", path, "--json", "--scan"].code(3).json();
     assert_eq!(v["messages"], 0);
     let p = v["problems"][0].as_str().unwrap();
     assert!(
@@ -206,24 +200,22 @@ fn patch_pcap_payloads(b: &mut [u8], patch: impl Fn(&mut [u8])) -> usize {
 /// packets found" and hid the damage `info` reports; it must name the damage and its offset.
 #[test]
 fn regression_lidar_first_record_damage_is_named_with_its_offset() {
-    let d = tempdir();
+    let d = Dir::new();
     let src = fixtures().join("pcap/velodyne_vlp16.pcap");
     let total = std::fs::metadata(&src).unwrap().len();
     let bad = damaged_copy(&src, d.path(), "first-bad.pcap", |b| {
         b[24 + 8..24 + 12].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes())
     });
-    let path = bad.to_str().unwrap();
+    let path = bad.display().to_string();
     let damage = format!(
         "{path}: at byte 24: pcap record header declares 2147483647 captured bytes, expected \
          at most the capture's snap length 65535 (a damaged record header; {} bytes follow it)",
         total - 24 - 16
     );
-    let (code, v) = run_json(&["info", path, "--json"]);
-    assert_eq!(code, 3);
+    let v = ugv!["info", path, "--json"].code(3).json();
     assert_eq!(v["problems"][0], damage.as_str());
-    let out = d.path().join("scans");
-    let (code, _, err) = run_text(&["lidar", path, "--out", out.to_str().unwrap()]);
-    assert_eq!(code, 1, "{err}");
+    let out = d.join("scans");
+    let err = ugv!["lidar", path, "--out", out].code(1).stderr;
     assert!(
         err.contains(&format!(
             "{path}: no Velodyne data packets found; the input is damaged: {damage}"
@@ -237,16 +229,15 @@ fn regression_lidar_first_record_damage_is_named_with_its_offset() {
 /// missing: a VLS-128 (product id 0xA1 at packet byte 1205).
 #[test]
 fn regression_unsupported_sensor_model_is_named() {
-    let d = tempdir();
+    let d = Dir::new();
     let src = fixtures().join("pcap/velodyne_vlp16.pcap");
     let vls = damaged_copy(&src, d.path(), "vls128.pcap", |b| {
         let n = patch_pcap_payloads(b, |p| p[1205] = 0xA1);
         assert_eq!(n, 84);
     });
-    let path = vls.to_str().unwrap();
-    let out = d.path().join("scans");
-    let (code, _, err) = run_text(&["lidar", path, "--out", out.to_str().unwrap()]);
-    assert_eq!(code, 1, "{err}");
+    let path = vls.display().to_string();
+    let out = d.join("scans");
+    let err = ugv!["lidar", path, "--out", out].code(1).stderr;
     assert!(
         err.contains(
             "product id 0xA1 at byte 1205 is VLS-128, which is not supported (VLP-16, \
@@ -262,10 +253,9 @@ fn regression_unsupported_sensor_model_is_named() {
 /// `build-dataset`.
 #[test]
 fn regression_unsupported_sensor_model_is_named_from_velodyne_scans() {
-    let d = tempdir();
+    let d = Dir::new();
     let src = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
-    let bag = d.path().join("vls128");
-    std::fs::create_dir(&bag).unwrap();
+    let bag = d.mkdir("vls128");
     for f in ["metadata.yaml", "1673400471837873222_0.db3"] {
         std::fs::copy(src.join(f), bag.join(f)).unwrap();
     }
@@ -289,45 +279,30 @@ fn regression_unsupported_sensor_model_is_named_from_velodyne_scans() {
     assert!(n > 300, "{n} packets re-badged");
     std::fs::write(&db, b).unwrap();
     let named = "product id 0xA1 at byte 1205 is VLS-128, which is not supported";
-    let (code, _, err) = run_text(&[
-        "lidar",
-        bag.to_str().unwrap(),
-        "--out",
-        d.path().join("scans").to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1, "{err}");
+    let err = ugv!["lidar", bag, "--out", d.join("scans")].code(1).stderr;
     assert!(
         err.contains(named) && !err.contains("no Velodyne data packets"),
         "{err}"
     );
-    let pipeline = d.path().join("lidar-only.toml");
-    std::fs::write(
-        &pipeline,
+    let pipeline = d.write(
+        "lidar-only.toml",
         "name = \"lidar-only\"\n\n[ingest.roles]\n\"/velodyne_packets\" = \"lidar\"\n\n\
          [dataset]\ntrigger = \"lidar\"\ninputs = [\"range\"]\nlabels = []\nseed = 0\n\n\
          [dataset.splits]\nby = \"drive\"\ndefault = \"train\"\ntrain = \"train\"\n",
-    )
-    .unwrap();
-    let store = d.path().join("store");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--pipeline",
-        pipeline.to_str().unwrap(),
-        "--out",
-        store.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let (code, _, err) = run_text(&[
+    );
+    let store = d.join("store");
+    ugv!["ingest", bag, "--pipeline", pipeline, "--out", store].ok();
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        pipeline.to_str().unwrap(),
+        pipeline,
         "--drives",
-        store.to_str().unwrap(),
+        store,
         "--out",
-        d.path().join("ds").to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1, "{err}");
+        d.join("ds")
+    ]
+    .code(1)
+    .stderr;
     assert!(
         err.contains(&format!(
             "LiDAR stream `/velodyne_packets`: packet 0: {named}"

@@ -13,10 +13,6 @@ fn pipeline(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// Simulates and ingests a drive; returns (simulation dir, drive store).
 fn drive(
     root: &Path,
@@ -27,7 +23,7 @@ fn drive(
     seed: &str,
 ) -> (PathBuf, PathBuf) {
     let sim = root.join(format!("sim-{name}"));
-    let mut args = vec![
+    let mut simulate = ugv![
         "simulate",
         "--world",
         world,
@@ -36,30 +32,29 @@ fn drive(
         "--seed",
         seed,
         "--out",
-        s(&sim),
+        sim,
         "--truth-seconds",
         "0",
     ];
     if let Some(r) = route {
-        args.extend(["--route", r]);
+        simulate = simulate.args(["--route", r]);
     }
-    let (code, _, err) = run_text(&args);
-    assert_eq!(code, 0, "{err}");
+    simulate.ok();
     let store = root.join(name);
     let recipe = if world == "corridor" {
         "corridor-steering.toml"
     } else {
         "campus-environment.toml"
     };
-    let (code, _, err) = run_text(&[
+    ugv![
         "ingest",
-        s(&sim.join("drive.bag")),
+        sim.join("drive.bag"),
         "--pipeline",
-        s(&pipeline(recipe)),
+        pipeline(recipe),
         "--out",
-        s(&store),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        store
+    ]
+    .ok();
     (sim, store)
 }
 
@@ -76,18 +71,13 @@ fn python() -> Option<String> {
     Some(py)
 }
 
-fn py_script(py: &str, script: &str, args: &[&str]) -> serde_json::Value {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/python")
-        .join(script);
-    let o = Command::new(py).arg(&path).args(args).output().unwrap();
-    assert!(
-        o.status.success(),
-        "{script} failed:\n{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{script}: {e}"))
+/// `tests/python/<script>` run by `py` (add its args).
+fn py_script(py: &str, script: &str) -> Cmd {
+    Cmd::new(py).arg(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/python")
+            .join(script),
+    )
 }
 
 /// A copy of a shipped recipe with some lines replaced (`key = value` in a section).
@@ -104,7 +94,7 @@ fn recipe_with(dir: &Path, base: &str, edits: &[(&str, &str)]) -> PathBuf {
 
 #[test]
 fn steering_dataset_from_simulated_corridor_drives() {
-    let d = tempdir();
+    let d = Dir::new();
     let (_, a) = drive(d.path(), "corridor-a", "corridor", None, "6", "3");
     let (_, b) = drive(d.path(), "corridor-b", "corridor", None, "4", "4");
     let recipe = recipe_with(
@@ -118,21 +108,22 @@ fn steering_dataset_from_simulated_corridor_drives() {
             ("target_mb = 256", "target_mb = 2"),
         ],
     );
-    let out1 = d.path().join("ds1");
-    let (code, v) = run_json(&[
+    let out1 = d.join("ds1");
+    let v = ugv![
         "build-dataset",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&a),
-        s(&b),
+        a,
+        b,
         "--out",
-        s(&out1),
+        out1,
         "--json",
         "--threads",
-        "1",
-    ]);
-    assert_eq!(code, 0, "{v}");
+        "1"
+    ]
+    .ok()
+    .json();
     let samples = v["samples"].as_u64().unwrap();
     let train = v["splits"]["train"].as_u64().unwrap();
     let val = v["splits"]["val"].as_u64().unwrap();
@@ -159,15 +150,13 @@ fn steering_dataset_from_simulated_corridor_drives() {
     assert!(shards.iter().any(|s| s["path"] == "train-000000.tar"));
     assert!(shards.iter().any(|s| s["path"] == "val-000000.parquet"));
 
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out1.join("manifest.json")).unwrap()).unwrap();
+    let manifest = read_json(out1.join("manifest.json"));
     assert_valid(
         &validator("dataset-manifest.schema.json"),
         &manifest,
         "manifest.json",
     );
-    let stats: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out1.join("stats.json")).unwrap()).unwrap();
+    let stats = read_json(out1.join("stats.json"));
     assert_valid(
         &validator("dataset-stats.schema.json"),
         &stats,
@@ -196,34 +185,35 @@ fn steering_dataset_from_simulated_corridor_drives() {
     );
 
     // Re-running is a no-op; 2 threads give the same bytes; --force rebuilds identically.
-    let (code, v2) = run_json(&[
+    let v2 = ugv![
         "build-dataset",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&a),
-        s(&b),
+        a,
+        b,
         "--out",
-        s(&out1),
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+        out1,
+        "--json"
+    ]
+    .ok()
+    .json();
     assert_eq!(v2["up_to_date"], true);
     assert_eq!(v2["samples"], v["samples"]);
-    let out2 = d.path().join("ds2");
-    let (code, _, err) = run_text(&[
+    let out2 = d.join("ds2");
+    ugv![
         "build-dataset",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&b),
-        s(&a),
+        b,
+        a,
         "--out",
-        s(&out2),
+        out2,
         "--threads",
-        "2",
-    ]);
-    assert_eq!(code, 0, "{err}");
+        "2"
+    ]
+    .ok();
     assert!(
         tree(&out1) == tree(&out2),
         "1 and 2 threads (and drive order) give different bytes"
@@ -239,7 +229,11 @@ fn steering_dataset_from_simulated_corridor_drives() {
     );
 
     if let Some(py) = python() {
-        let rep = py_script(&py, "check_dataset.py", &[s(&out1), "--json"]);
+        let rep = py_script(&py, "check_dataset.py")
+            .arg(&out1)
+            .arg("--json")
+            .ok()
+            .json();
         assert_eq!(rep["samples"].as_u64(), Some(samples));
         assert_eq!(rep["tar_samples"].as_u64(), Some(samples));
         assert_eq!(rep["parquet_samples"].as_u64(), Some(samples));
@@ -252,7 +246,7 @@ fn steering_dataset_from_simulated_corridor_drives() {
 
 #[test]
 fn environment_dataset_from_simulated_campus_routes() {
-    let d = tempdir();
+    let d = Dir::new();
     let (sim, train) = drive(
         d.path(),
         "campus-train",
@@ -262,24 +256,25 @@ fn environment_dataset_from_simulated_campus_routes() {
         "5",
     );
     let (_, val) = drive(d.path(), "campus-val", "campus", Some("unseen"), "5", "6");
-    let out = d.path().join("env");
+    let out = d.join("env");
     let labels = sim.join("regions.geojson");
-    let ta = format!("{}@training", s(&train));
-    let va = format!("{}@unseen", s(&val));
-    let (code, v) = run_json(&[
+    let ta = format!("{}@training", train.display());
+    let va = format!("{}@unseen", val.display());
+    let v = ugv![
         "build-dataset",
         "--pipeline",
-        s(&pipeline("campus-environment.toml")),
+        pipeline("campus-environment.toml"),
         "--drives",
         &ta,
         &va,
         "--labels",
-        s(&labels),
+        labels,
         "--out",
-        s(&out),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
+        out,
+        "--json"
+    ]
+    .ok()
+    .json();
     // every_s = 0.5: two frames per second of each drive.
     assert!(
         (14..=17).contains(&v["splits"]["train"].as_u64().unwrap()),
@@ -289,8 +284,7 @@ fn environment_dataset_from_simulated_campus_routes() {
         (8..=11).contains(&v["splits"]["val"].as_u64().unwrap()),
         "{v}"
     );
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let manifest = read_json(out.join("manifest.json"));
     assert_valid(
         &validator("dataset-manifest.schema.json"),
         &manifest,
@@ -313,58 +307,65 @@ fn environment_dataset_from_simulated_campus_routes() {
             == v["splits"]["train"].as_u64().unwrap()
     );
     if let Some(py) = python() {
-        let rep = py_script(&py, "check_dataset.py", &[s(&out), "--json"]);
+        let rep = py_script(&py, "check_dataset.py")
+            .arg(&out)
+            .arg("--json")
+            .ok()
+            .json();
         assert_eq!(rep["normalisation_checked"].as_array().unwrap().len(), 3);
     }
 
     // Without a route tag a route split cannot be made; without labels neither.
-    let (code, _, err) = run_text(&[
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&pipeline("campus-environment.toml")),
+        pipeline("campus-environment.toml"),
         "--drives",
-        s(&train),
+        train,
         "--labels",
-        s(&labels),
+        labels,
         "--out",
-        s(&d.path().join("x")),
-    ]);
-    assert_eq!(code, 1);
+        d.join("x")
+    ]
+    .code(1)
+    .stderr;
     assert!(err.contains("@ROUTE"), "{err}");
-    let (code, _, err) = run_text(&[
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&pipeline("campus-environment.toml")),
+        pipeline("campus-environment.toml"),
         "--drives",
         &ta,
         "--out",
-        s(&d.path().join("x")),
-    ]);
-    assert_eq!(code, 1);
+        d.join("x")
+    ]
+    .code(1)
+    .stderr;
     assert!(err.contains("--labels"), "{err}");
-    assert!(!d.path().join("x").exists());
+    assert!(!d.join("x").exists());
 }
 
 #[test]
 fn bad_configs_missing_roles_and_empty_results_are_clear_errors() {
-    let d = tempdir();
+    let d = Dir::new();
     let (_, a) = drive(d.path(), "c", "corridor", None, "2", "9");
-    let out = d.path().join("ds");
+    let out = d.join("ds");
     let bad = recipe_with(
         d.path(),
         "corridor-steering.toml",
         &[("policy = \"latest-before\"", "policy = \"closest\"")],
     );
-    let (code, _, err) = run_text(&[
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&bad),
+        bad,
         "--drives",
-        s(&a),
+        a,
         "--out",
-        s(&out),
-    ]);
-    assert_eq!(code, 1);
+        out
+    ]
+    .code(1)
+    .stderr;
     assert!(
         err.contains("closest") && err.contains("latest-before") && err.contains("nearest"),
         "{err}"
@@ -375,59 +376,62 @@ fn bad_configs_missing_roles_and_empty_results_are_clear_errors() {
         "corridor-steering.toml",
         &[("max_skew_ms = 50", "max_skew_ms = 0")],
     );
-    let (code, _, err) = run_text(&[
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&empty),
+        empty,
         "--drives",
-        s(&a),
+        a,
         "--out",
-        s(&out),
-    ]);
-    assert_eq!(code, 1);
+        out
+    ]
+    .code(1)
+    .stderr;
     assert!(
         err.contains("no samples") && err.contains("camera_skew"),
         "{err}"
     );
 
     // A drive ingested without its steering topic lacks the `steering` role.
-    let sim = d.path().join("sim-c").join("drive.bag");
-    let nosteer = d.path().join("nosteer");
-    let (code, _, err) = run_text(&[
+    let sim = d.join("sim-c").join("drive.bag");
+    let nosteer = d.join("nosteer");
+    ugv![
         "ingest",
-        s(&sim),
+        sim,
         "--topic",
         "/velodyne_packets",
         "--topic",
         "/camera/image_raw/compressed",
         "--out",
-        s(&nosteer),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let (code, _, err) = run_text(&[
+        nosteer
+    ]
+    .ok();
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&pipeline("corridor-steering.toml")),
+        pipeline("corridor-steering.toml"),
         "--drives",
-        s(&nosteer),
+        nosteer,
         "--out",
-        s(&out),
-    ]);
-    assert_eq!(code, 1);
+        out
+    ]
+    .code(1)
+    .stderr;
     assert!(
         err.contains("no `steering` stream") && err.contains("lidar"),
         "{err}"
     );
-    let (code, _, err) = run_text(&[
+    let err = ugv![
         "build-dataset",
         "--pipeline",
-        s(&pipeline("corridor-steering.toml")),
+        pipeline("corridor-steering.toml"),
         "--drives",
-        s(&d.path().join("nope")),
+        d.join("nope"),
         "--out",
-        s(&out),
-    ]);
-    assert_eq!(code, 1);
+        out
+    ]
+    .code(1)
+    .stderr;
     assert!(err.contains("drive.json"), "{err}");
     assert!(!out.exists());
 }
@@ -443,9 +447,9 @@ fn peer_written_drive_equals_an_independent_computation() {
         eprintln!("note: ../shared/peers is absent; the peer-written drive check is skipped");
         return;
     }
-    let d = tempdir();
-    let sim = d.path().join("peer");
-    let o = Command::new(&py)
+    let d = Dir::new();
+    let sim = d.join("peer");
+    Cmd::new(&py)
         .arg(&peers)
         .args([
             "--seconds",
@@ -457,49 +461,44 @@ fn peer_written_drive_equals_an_independent_computation() {
             "--no-points",
             "--no-hash",
             "--out-dir",
-            s(&sim),
         ])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "make_drive.py: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let store = d.path().join("peerdrive");
-    let (code, _, err) = run_text(&[
+        .arg(&sim)
+        .ok();
+    let store = d.join("peerdrive");
+    ugv![
         "ingest",
-        s(&sim.join("drive.bag")),
+        sim.join("drive.bag"),
         "--pipeline",
-        s(&pipeline("corridor-steering.toml")),
+        pipeline("corridor-steering.toml"),
         "--out",
-        s(&store),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        store
+    ]
+    .ok();
     let recipe = recipe_with(
         d.path(),
         "corridor-steering.toml",
         &[("rebalance = \"downsample\"", "rebalance = \"none\"")],
     );
-    let out = d.path().join("ds");
-    let (code, v) = run_json(&[
+    let out = d.join("ds");
+    let v = ugv![
         "build-dataset",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&store),
+        store,
         "--out",
-        s(&out),
+        out,
         "--format",
         "parquet",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
-    let rep = py_script(
-        &py,
-        "independent_dataset.py",
-        &[s(&sim.join("drive.bag")), s(&out)],
-    );
+        "--json"
+    ]
+    .ok()
+    .json();
+    let rep = py_script(&py, "independent_dataset.py")
+        .arg(sim.join("drive.bag"))
+        .arg(&out)
+        .ok()
+        .json();
     assert_eq!(rep["samples"], v["samples"]);
     assert!(rep["samples"].as_u64().unwrap() >= 40, "{rep}");
     eprintln!("independent computation: {rep}");

@@ -5,8 +5,7 @@ use crate::util::*;
 #[test]
 fn ros1_bag_json_matches_rosbags() {
     let bag = fixtures().join("ros1/test1.bag");
-    let (code, v) = run_json(&["info", bag.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 0);
+    let v = ugv!["info", bag, "--json"].ok().json();
     assert_eq!(v["format"], "ros1-bag");
     assert_eq!(v["lossy"], false);
     assert_eq!(v["indexed"], true);
@@ -30,8 +29,8 @@ fn ros1_bag_json_matches_rosbags() {
 #[test]
 fn scan_agrees_with_index() {
     let bag = fixtures().join("ros1/example-lz4.bag");
-    let (_, a) = run_json(&["info", bag.to_str().unwrap(), "--json"]);
-    let (_, b) = run_json(&["info", bag.to_str().unwrap(), "--json", "--scan"]);
+    let a = ugv!["info", bag, "--json"].run().json();
+    let b = ugv!["info", bag, "--json", "--scan"].run().json();
     assert_eq!(b["scanned"], true);
     for (x, y) in a["topics"]
         .as_array()
@@ -49,8 +48,7 @@ fn scan_agrees_with_index() {
 #[test]
 fn truncated_pcap_exits_3_and_names_the_offset() {
     let p = fixtures().join("pcap/my.pcap");
-    let (code, v) = run_json(&["info", p.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 3);
+    let v = ugv!["info", p, "--json"].code(3).json();
     assert_eq!(v["lossy"], true);
     let data = v["topics"]
         .as_array()
@@ -68,12 +66,10 @@ fn truncated_pcap_exits_3_and_names_the_offset() {
 
 #[test]
 fn truncated_bag_exits_3_with_recovered_counts() {
-    let d = tempdir();
+    let d = Dir::new();
     let bytes = std::fs::read(fixtures().join("ros1/example.bag")).unwrap();
-    let cut = d.path().join("example.bag.active");
-    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let (code, v) = run_json(&["info", cut.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 3);
+    let cut = d.write("example.bag.active", &bytes[..bytes.len() / 2]);
+    let v = ugv!["info", cut, "--json"].code(3).json();
     assert_eq!(v["indexed"], false);
     let n = v["messages"].as_u64().unwrap();
     assert!(n > 3000 && n < 8647, "{n}");

@@ -22,19 +22,11 @@ fn list_at(df: &DataFrame, col: &str, i: usize) -> Vec<f64> {
 
 #[test]
 fn ros1_streams_hold_the_values_rosbags_decodes() {
-    let d = tempdir();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let out = d.join("drive");
     let bag = fixtures().join("ros1/test1.bag");
-    let (code, v) = run_json(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let v = ugv!["ingest", bag, "--out", out, "--json"].ok().json();
+    let manifest = read_json(out.join("drive.json"));
     assert_eq!(manifest["schema"], "ugvdata/drive/1");
     assert_eq!(manifest["sources"][0]["files"][0]["size"], 1470835);
     assert_eq!(
@@ -129,24 +121,16 @@ fn ros1_streams_hold_the_values_rosbags_decodes() {
 
 #[test]
 fn reingest_is_byte_identical() {
-    let d = tempdir();
+    let d = Dir::new();
     let bag = fixtures().join("ros1/example-lz4.bag");
     let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
-    let a = d.path().join("a");
-    let b = d.path().join("b");
+    let a = d.join("a");
+    let b = d.join("b");
     for out in [&a, &b] {
-        let (code, _, err) = run_text(&[
-            "ingest",
-            bag.to_str().unwrap(),
-            pcap.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(code, 0, "{err}");
+        ugv!["ingest", bag, pcap, "--out", out].ok();
     }
     // the recorded digests are those of the files on disk
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(a.join("drive.json")).unwrap()).unwrap();
+    let m = read_json(a.join("drive.json"));
     for (name, s) in m["streams"].as_object().unwrap() {
         let t = ugvdata::hash::sha256_file(&a.join(s["table"].as_str().unwrap()))
             .unwrap()
@@ -168,18 +152,11 @@ fn reingest_is_byte_identical() {
 
 #[test]
 fn pcap_packets_round_trip_through_the_blob_store() {
-    let d = tempdir();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let out = d.join("drive");
     let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        pcap.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    ugv!["ingest", pcap, "--out", out].ok();
+    let m = read_json(out.join("drive.json"));
     let lidar = &m["streams"]["lidar"];
     assert_eq!(lidar["count"], 84);
     assert_eq!(lidar["clock"], "log");
@@ -214,64 +191,25 @@ fn pcap_packets_round_trip_through_the_blob_store() {
 
 #[test]
 fn failed_ingest_leaves_nothing() {
-    let d = tempdir();
-    let junk = d.path().join("junk.bag");
-    std::fs::write(&junk, b"not a bag at all").unwrap();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let junk = d.write("junk.bag", b"not a bag at all");
+    let out = d.join("drive");
     let good = fixtures().join("ros1/example.bag");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        good.to_str().unwrap(),
-        junk.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1);
+    let err = ugv!["ingest", good, junk, "--out", out].code(1).stderr;
     assert!(err.contains("junk.bag"), "{err}");
-    let left: Vec<_> = std::fs::read_dir(d.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
-    assert_eq!(
-        left,
-        vec![std::ffi::OsString::from("junk.bag")],
-        "nothing but the input remains"
-    );
+    assert_eq!(d.names(), ["junk.bag"], "nothing but the input remains");
 }
 
 #[test]
 fn existing_output_needs_force() {
-    let d = tempdir();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let out = d.join("drive");
     let bag = fixtures().join("ros1/example-unsorted-chunks.bag");
-    assert_eq!(
-        run_text(&[
-            "ingest",
-            bag.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap()
-        ])
-        .0,
-        0
-    );
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1);
+    ugv!["ingest", bag, "--out", out].ok();
+    let err = ugv!["ingest", bag, "--out", out].code(1).stderr;
     assert!(err.contains("already exists"), "{err}");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    ugv!["ingest", bag, "--out", out, "--force"].ok();
+    let m = read_json(out.join("drive.json"));
     assert_eq!(m["streams"]["raw_foo"]["count"], 3);
     assert_eq!(
         m["streams"]["raw_foo"]["out_of_order"], 1,
@@ -281,22 +219,13 @@ fn existing_output_needs_force() {
 
 #[test]
 fn truncated_bag_ingest_exits_3_and_keeps_what_was_intact() {
-    let d = tempdir();
+    let d = Dir::new();
     let bytes = std::fs::read(fixtures().join("ros1/test1.bag")).unwrap();
-    let cut = d.path().join("test1.bag.active");
-    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
-    let out = d.path().join("drive");
-    let (code, v) = run_json(&[
-        "ingest",
-        cut.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 3);
+    let cut = d.write("test1.bag.active", &bytes[..bytes.len() * 2 / 3]);
+    let out = d.join("drive");
+    let v = ugv!["ingest", cut, "--out", out, "--json"].code(3).json();
     assert_eq!(v["lossy"], true);
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let m = read_json(out.join("drive.json"));
     assert_eq!(m["lossy"], true);
     assert!(!m["sources"][0]["damage"].as_array().unwrap().is_empty());
     let imu = m["streams"]["imu"]["count"].as_u64().unwrap();
@@ -305,21 +234,13 @@ fn truncated_bag_ingest_exits_3_and_keeps_what_was_intact() {
 
 #[test]
 fn pipeline_roles_override_guesses_and_bad_configs_name_the_key() {
-    let d = tempdir();
-    let cfg = d.path().join("p.toml");
-    std::fs::write(&cfg, "[ingest.roles]\n\"/husky_velocity_controller/odom\" = \"wheel_odom\"\n\"/fix\" = \"ignore\"\n").unwrap();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let cfg = d.write("p.toml", "[ingest.roles]\n\"/husky_velocity_controller/odom\" = \"wheel_odom\"\n\"/fix\" = \"ignore\"\n");
+    let out = d.join("drive");
     let bag = fixtures().join("ros1/test1.bag");
-    let (code, v) = run_json(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--pipeline",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+    let v = ugv!["ingest", bag, "--pipeline", cfg, "--out", out, "--json"]
+        .ok()
+        .json();
     let names: Vec<&str> = v["streams"]
         .as_array()
         .unwrap()
@@ -328,16 +249,9 @@ fn pipeline_roles_override_guesses_and_bad_configs_name_the_key() {
         .collect();
     assert_eq!(names, vec!["imu", "wheel_odom"]);
     std::fs::write(&cfg, "[ingest.roles]\n\"/fix\" = \"gps\"\n").unwrap();
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--pipeline",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(code, 1);
+    let err = ugv!["ingest", bag, "--pipeline", cfg, "--out", out, "--force"]
+        .code(1)
+        .stderr;
     assert!(
         err.contains("gps") && err.contains("gnss") && err.contains("p.toml"),
         "{err}"
@@ -348,7 +262,7 @@ fn pipeline_roles_override_guesses_and_bad_configs_name_the_key() {
 fn gpl_logs_from_shared_ingest_with_their_counts() {
     // evo's files are GPL-3.0, so they stay in ../shared and are read from there when present
     let Some(shared) = shared() else { return };
-    let d = tempdir();
+    let d = Dir::new();
     let cases = [
         (
             "ros2-bag/evo/nav2_turtlebot.mcap",
@@ -370,25 +284,19 @@ fn gpl_logs_from_shared_ingest_with_their_counts() {
         ("ros1-bag/imu_tools/sparkfun_razor.bag", vec![("imu", 2144)]),
     ];
     for (i, (input, streams)) in cases.iter().enumerate() {
-        let out = d.path().join(format!("d{i}"));
-        let (code, v) = run_json(&[
-            "ingest",
-            shared.join(input).to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-        ]);
-        assert_eq!(code, 0, "{input}: {v}");
-        let m: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+        let out = d.join(format!("d{i}"));
+        ugv!["ingest", shared.join(input), "--out", out, "--json"]
+            .ok()
+            .json();
+        let m = read_json(out.join("drive.json"));
         for (name, n) in streams {
             assert_eq!(m["streams"][name]["count"], *n, "{input} {name}");
             assert_eq!(m["streams"][name]["decode_errors"], 0, "{input} {name}");
         }
     }
     // the same TF log as ROS1 bag and as rosbag2 gives the same transforms
-    let a = read_table(&d.path().join("d1/tables/tf.parquet")).unwrap();
-    let b = read_table(&d.path().join("d2/tables/tf.parquet")).unwrap();
+    let a = read_table(&d.join("d1/tables/tf.parquet")).unwrap();
+    let b = read_table(&d.join("d2/tables/tf.parquet")).unwrap();
     for col in [
         "header_stamp_ns",
         "frame_id",
@@ -408,18 +316,11 @@ fn gpl_logs_from_shared_ingest_with_their_counts() {
 fn nebula_db3_without_definitions_ingests_velodyne_scans() {
     // a Humble-era rosbag2 (metadata v5) whose db3 has no message_definitions table: the
     // built-in VelodyneScan definition decodes it
-    let d = tempdir();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let out = d.join("drive");
     let bag = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    ugv!["ingest", bag, "--out", out].ok();
+    let m = read_json(out.join("drive.json"));
     let lidar = &m["streams"]["lidar"];
     assert_eq!(lidar["count"], 4);
     assert_eq!(lidar["kind"], "velodyne_scan");
@@ -458,23 +359,15 @@ fn nebula_db3_without_definitions_ingests_velodyne_scans() {
 
 #[test]
 fn a_topic_split_across_files_is_one_stream() {
-    let d = tempdir();
-    let out = d.path().join("drive");
+    let d = Dir::new();
+    let out = d.join("drive");
     // Two recordings of one topic and type (/imu/data, sensor_msgs/Imu).
     let (a, b) = (
         fixtures().join("ros1/test1.bag"),
         fixtures().join("ros1/test2.bag"),
     );
-    let (code, _, err) = run_text(&[
-        "ingest",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    ugv!["ingest", a, b, "--out", out].ok();
+    let m = read_json(out.join("drive.json"));
     assert_eq!(m["streams"]["imu"]["count"], 11865 + 3061);
     assert_eq!(m["streams"]["imu"]["sources"], serde_json::json!([0, 1]));
     // the second file starts over in time: reported, not hidden
@@ -484,26 +377,14 @@ fn a_topic_split_across_files_is_one_stream() {
 #[test]
 fn regression_a_copy_of_the_same_bag_was_ingested_twice() {
     // A copy has its own inode: caught by content (the sha256 the manifest records).
-    let d = tempdir();
+    let d = Dir::new();
     let bag = fixtures().join("ros1/test2.bag");
-    let copy = d.path().join("copy-of-test2.bag");
-    std::fs::copy(&bag, &copy).unwrap();
-    let out = d.path().join("drive");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        copy.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1, "{err}");
+    let copy = d.copy_fixture("ros1/test2.bag", "copy-of-test2.bag");
+    let out = d.join("drive");
+    let err = ugv!["ingest", bag, copy, "--out", out].code(1).stderr;
     assert!(err.contains("have the same content (sha256"), "{err}");
     assert!(!out.exists());
-    assert_eq!(
-        std::fs::read_dir(d.path()).unwrap().count(),
-        1,
-        "nothing left"
-    );
+    assert_eq!(d.names().len(), 1, "nothing left");
 }
 
 /// A ROS1 bag with one `nav_msgs/OccupancyGrid` (a type with no typed fast path).
@@ -557,19 +438,12 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
 
 #[test]
 fn regression_raw_occupancy_grid_rows_had_a_null_header_stamp() {
-    let d = tempdir();
-    let bag = d.path().join("map.bag");
+    let d = Dir::new();
+    let bag = d.join("map.bag");
     occupancy_grid_bag(&bag, 1_700_000_000, 250);
-    let out = d.path().join("drive");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let out = d.join("drive");
+    ugv!["ingest", bag, "--out", out].ok();
+    let manifest = read_json(out.join("drive.json"));
     let (_, s) = manifest["streams"]
         .as_object()
         .unwrap()
@@ -591,17 +465,11 @@ fn regression_raw_occupancy_grid_rows_had_a_null_header_stamp() {
 #[test]
 fn regression_ingest_text_columns_misaligned_with_long_names() {
     // A namespaced topic runs past the old fixed 24/40-character columns.
-    let d = tempdir();
-    let out = d.path().join("drive");
-    let bag = d.path().join("map.bag");
+    let d = Dir::new();
+    let out = d.join("drive");
+    let bag = d.join("map.bag");
     occupancy_grid_bag(&bag, 1_700_000_000, 250);
-    let (code, text, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    let text = ugv!["ingest", bag, "--out", out].ok().stdout;
     let rows: Vec<&str> = text.lines().filter(|l| l.contains(" msgs  ")).collect();
     assert_eq!(rows.len(), 2, "{text}");
     let col = |l: &str, pat: &str| l.find(pat).unwrap();
@@ -636,18 +504,11 @@ fn nebula_with_empty_format(root: &std::path::Path) -> std::path::PathBuf {
 
 #[test]
 fn regression_empty_serialization_format_was_stored_raw() {
-    let d = tempdir();
+    let d = Dir::new();
     let bag = nebula_with_empty_format(d.path());
-    let out = d.path().join("drive");
-    let (code, _, err) = run_text(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let out = d.join("drive");
+    ugv!["ingest", bag, "--out", out].ok();
+    let m = read_json(out.join("drive.json"));
     let (_, s) = m["streams"]
         .as_object()
         .unwrap()
@@ -670,11 +531,5 @@ fn regression_empty_serialization_format_was_stored_raw() {
     );
     assert_eq!(m["lossy"], false);
     // And `lidar` finds the scans on the bag itself.
-    let (code, _, err) = run_text(&[
-        "lidar",
-        bag.to_str().unwrap(),
-        "--out",
-        d.path().join("scans").to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    ugv!["lidar", bag, "--out", d.join("scans")].ok();
 }

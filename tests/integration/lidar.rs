@@ -32,17 +32,10 @@ fn npy_shape(path: &std::path::Path) -> Vec<usize> {
 
 #[test]
 fn pcap_to_parquet_points_and_range_images() {
-    let d = tempdir();
-    let out = d.path().join("scans");
+    let d = Dir::new();
+    let out = d.join("scans");
     let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
-    let (code, v) = run_json(&[
-        "lidar",
-        pcap.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
+    let v = ugv!["lidar", pcap, "--out", out, "--json"].ok().json();
     assert_eq!(v["model"], "VLP-16");
     assert_eq!(v["packets"], 84);
     let scans = v["scans"].as_array().unwrap();
@@ -69,33 +62,31 @@ fn pcap_to_parquet_points_and_range_images() {
     let r = pts.column("range_m").unwrap().f32().unwrap();
     assert!(r.into_no_null_iter().all(|x| (0.3..=300.0).contains(&x)));
     // scans.json on disk equals the --json summary
-    let on_disk: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("scans.json")).unwrap()).unwrap();
+    let on_disk = read_json(out.join("scans.json"));
     assert_eq!(on_disk, v);
 }
 
 #[test]
 fn export_is_deterministic_and_pcd_headers_match() {
-    let d = tempdir();
+    let d = Dir::new();
     let bag = fixtures().join("rosbag2/nebula_velodyne/vlp16/1673400471837873222");
-    let a = d.path().join("a");
-    let b = d.path().join("b");
+    let a = d.join("a");
+    let b = d.join("b");
     for out in [&a, &b] {
-        let (code, _, err) = run_text(&[
+        ugv![
             "lidar",
-            bag.to_str().unwrap(),
+            bag,
             "--out",
-            out.to_str().unwrap(),
+            out,
             "--format",
             "pcd",
             "--cut-angle",
-            "0",
-        ]);
-        assert_eq!(code, 0, "{err}");
+            "0"
+        ]
+        .ok();
     }
     assert_eq!(tree(&a), tree(&b));
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(a.join("scans.json")).unwrap()).unwrap();
+    let summary = read_json(a.join("scans.json"));
     assert_eq!(summary["return_mode"], "dual");
     assert_eq!(
         summary["packets"], 603,
@@ -114,18 +105,10 @@ fn export_is_deterministic_and_pcd_headers_match() {
 
 #[test]
 fn png_export_writes_16_bit_range_images() {
-    let d = tempdir();
-    let out = d.path().join("png");
+    let d = Dir::new();
+    let out = d.join("png");
     let pcap = fixtures().join("pcap/velodyne_example.pcap");
-    let (code, _, err) = run_text(&[
-        "lidar",
-        pcap.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--format",
-        "png",
-    ]);
-    assert_eq!(code, 0, "{err}");
+    ugv!["lidar", pcap, "--out", out, "--format", "png"].ok();
     let img = image::open(out.join("range-000000.png")).unwrap();
     assert_eq!((img.width(), img.height()), (900, 16));
     assert!(matches!(img, image::DynamicImage::ImageLuma16(_)));
@@ -135,17 +118,10 @@ fn png_export_writes_16_bit_range_images() {
 
 #[test]
 fn damaged_capture_exits_3_and_unknown_topic_is_named() {
-    let d = tempdir();
+    let d = Dir::new();
     let pcap = fixtures().join("pcap/my.pcap");
-    let out = d.path().join("x");
-    let (code, v) = run_json(&[
-        "lidar",
-        pcap.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 3);
+    let out = d.join("x");
+    let v = ugv!["lidar", pcap, "--out", out, "--json"].code(3).json();
     assert_eq!(v["lossy"], true);
     assert!(
         v["scans"]
@@ -156,13 +132,7 @@ fn damaged_capture_exits_3_and_unknown_topic_is_named() {
         "dropped packets leave no complete scan"
     );
     let bag = fixtures().join("ros1/test1.bag");
-    let (code, _, err) = run_text(&[
-        "lidar",
-        bag.to_str().unwrap(),
-        "--out",
-        d.path().join("y").to_str().unwrap(),
-    ]);
-    assert_eq!(code, 1);
+    let err = ugv!["lidar", bag, "--out", d.join("y")].code(1).stderr;
     assert!(
         err.contains("no Velodyne packets") && err.contains("--topic"),
         "{err}"
@@ -172,26 +142,24 @@ fn damaged_capture_exits_3_and_unknown_topic_is_named() {
 #[test]
 fn veloview_frames_and_raw_payloads_from_shared() {
     let Some(shared) = shared() else { return };
-    let d = tempdir();
+    let d = Dir::new();
     let pcap = shared.join("velodyne-pcap/veloview/vlp-16-test-90deg-1-50-frames.pcap");
-    let out = d.path().join("vv");
-    let (code, v) = run_json(&[
+    let out = d.join("vv");
+    let v = ugv![
         "lidar",
-        pcap.to_str().unwrap(),
+        pcap,
         "--out",
-        out.to_str().unwrap(),
+        out,
         "--cut-angle",
         "0",
         "--min-range",
         "0",
         "--json",
         "--calibration",
-        shared
-            .join("velodyne-pcap/veloview/VLP-16.xml")
-            .to_str()
-            .unwrap(),
-    ]);
-    assert_eq!(code, 0, "{v}");
+        shared.join("velodyne-pcap/veloview/VLP-16.xml")
+    ]
+    .ok()
+    .json();
     // VeloView's own expectations (Testing/vlp-16.test): 52 frames, these point counts
     let scans = v["scans"].as_array().unwrap();
     assert_eq!(scans.len(), 52);
@@ -199,15 +167,16 @@ fn veloview_frames_and_raw_payloads_from_shared() {
         assert_eq!(scans[i]["points"], n, "frame {i}");
     }
     let raw = shared.join("velodyne-pcap/einride-vlp16-go/recording.bin");
-    let (code, v) = run_json(&[
+    let v = ugv![
         "lidar",
-        raw.to_str().unwrap(),
+        raw,
         "--raw-payloads",
         "--out",
-        d.path().join("raw").to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
+        d.join("raw"),
+        "--json"
+    ]
+    .ok()
+    .json();
     assert_eq!(v["packets"], 1000);
     assert!(
         v["scans"]

@@ -1,15 +1,12 @@
 //! `ugvdata evaluate-odometry`: evo's numbers on third-party trajectories, filterpy's EKF,
 //! the fusion ranking on simulated campus routes, and clear errors on degenerate input.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
-use crate::util::{corridor_recipe, corridor_store, run_json, run_text, shared, tempdir, tree};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use crate::util::{corridor_recipe, corridor_store, read_json, shared, tree, ugv, Cmd, Dir};
 
 fn pipeline() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml")
@@ -29,17 +26,12 @@ fn python() -> Option<String> {
     Some(py)
 }
 
-fn py_check(py: &str, script: &str, args: &[&str]) -> String {
+/// Runs `tests/python/<script>` with `py`, asserts success, echoes and returns its stdout.
+fn py_check(py: &str, script: &str, args: &[&OsStr]) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/python")
         .join(script);
-    let o = Command::new(py).arg(&path).args(args).output().unwrap();
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(
-        o.status.success(),
-        "{script} failed:\n{out}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let out = Cmd::new(py).arg(path).args(args).ok().stdout;
     eprintln!("{out}");
     out
 }
@@ -47,7 +39,7 @@ fn py_check(py: &str, script: &str, args: &[&str]) -> String {
 /// An odometry-only campus drive (simulated) and its ingested store.
 fn campus(root: &Path, route: &str, seconds: &str) -> (PathBuf, PathBuf) {
     let sim = root.join(format!("sim-{route}"));
-    let (code, _, err) = run_text(&[
+    ugv![
         "simulate",
         "--world",
         "campus",
@@ -59,19 +51,19 @@ fn campus(root: &Path, route: &str, seconds: &str) -> (PathBuf, PathBuf) {
         "3",
         "--odometry-only",
         "--out",
-        s(&sim),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        sim
+    ]
+    .ok();
     let store = root.join(route);
-    let (code, _, err) = run_text(&[
+    ugv![
         "ingest",
-        s(&sim.join("drive.bag")),
+        sim.join("drive.bag"),
         "--pipeline",
-        s(&pipeline()),
+        pipeline(),
         "--out",
-        s(&store),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        store
+    ]
+    .ok();
     (sim, store)
 }
 
@@ -98,10 +90,7 @@ type Case<'a> = (
 fn standalone_reproduces_evo_reference_numbers_on_tum_and_kitti() {
     let Some(shared) = shared() else { return };
     let t = shared.join("trajectories");
-    let reference: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(t.join("REFERENCE_METRICS_evo-1.38.1.json")).unwrap(),
-    )
-    .unwrap();
+    let reference = read_json(t.join("REFERENCE_METRICS_evo-1.38.1.json"));
     let v = validator("odometry-metrics.schema.json");
     let cases: [Case; 6] = [
         (
@@ -177,19 +166,19 @@ fn standalone_reproduces_evo_reference_numbers_on_tum_and_kitti() {
     ];
     for (name, est, gt, fmt, extra, rpe_key, ape_key) in cases {
         let (e, g) = (t.join(est), t.join(gt));
-        let mut args = vec![
+        let out = ugv![
             "evaluate-odometry",
             "--est",
-            s(&e),
+            e,
             "--ref",
-            s(&g),
+            g,
             "--format",
             fmt,
-            "--json",
-        ];
-        args.extend_from_slice(extra);
-        let (code, out) = run_json(&args);
-        assert_eq!(code, 0, "{out}");
+            "--json"
+        ]
+        .args(extra)
+        .ok()
+        .json();
         assert_valid(&v, &out, name);
         let want = &reference["results"][name];
         // The reference file rounds to 6 decimals.
@@ -226,7 +215,7 @@ fn standalone_agrees_with_evo_to_1e9_and_kitti_drift_with_the_devkit() {
         eprintln!("note: UGVDATA_PYTHON is not set; the evo cross-check is skipped");
         return;
     };
-    let d = tempdir();
+    let d = Dir::new();
     let (sim, _) = campus(d.path(), "unseen", "120");
     let p = |f: &str| sim.join(f).display().to_string();
     let mut cases = vec![
@@ -245,9 +234,12 @@ fn standalone_agrees_with_evo_to_1e9_and_kitti_drift_with_the_devkit() {
             serde_json::json!({"est": q("KITTI_00_SPTAM.txt"), "ref": q("KITTI_00_gt.txt"), "format": "kitti", "args": ["--delta", "100", "--delta-unit", "m", "--pairs", "all", "--align", "sim3"]}),
         ]);
     }
-    let f = d.path().join("cases.json");
-    std::fs::write(&f, serde_json::to_string(&cases).unwrap()).unwrap();
-    let out = py_check(&py, "check_evo.py", &[env!("CARGO_BIN_EXE_ugvdata"), s(&f)]);
+    let f = d.write("cases.json", serde_json::to_string(&cases).unwrap());
+    let out = py_check(
+        &py,
+        "check_evo.py",
+        &[OsStr::new(env!("CARGO_BIN_EXE_ugvdata")), f.as_os_str()],
+    );
     assert!(
         out.contains(&format!("all {} cases agree with evo", cases.len())),
         "{out}"
@@ -256,12 +248,8 @@ fn standalone_agrees_with_evo_to_1e9_and_kitti_drift_with_the_devkit() {
 
 #[test]
 fn degenerate_inputs_get_clear_errors() {
-    let d = tempdir();
-    let w = |name: &str, text: &str| {
-        let p = d.path().join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    };
+    let d = Dir::new();
+    let w = |name: &str, text: &str| d.write(name, text);
     let line = |t: f64, x: f64| format!("{t} {x} 0 0 0 0 0 1\n");
     let gt: String = (0..50)
         .map(|i| line(i as f64 * 0.1, i as f64 * 0.1))
@@ -270,12 +258,9 @@ fn degenerate_inputs_get_clear_errors() {
         .map(|i| line(1000.0 + i as f64 * 0.1, i as f64 * 0.1))
         .collect();
     let (g, f) = (w("gt.tum", &gt), w("far.tum", &far));
-    let err = |args: &[&str]| {
-        let (code, _, err) = run_text(args);
-        assert_eq!(code, 1, "{args:?}: {err}");
-        err
-    };
-    let e = err(&["evaluate-odometry", "--est", s(&f), "--ref", s(&g)]);
+    let e = ugv!["evaluate-odometry", "--est", f, "--ref", g]
+        .code(1)
+        .stderr;
     assert!(
         e.contains("no pose of the estimate is within 0.01 s")
             && e.contains("0.000000 … 4.900000")
@@ -283,23 +268,26 @@ fn degenerate_inputs_get_clear_errors() {
         "{e}"
     );
     // The offset fixes it.
-    let (code, out) = run_json(&[
+    let out = ugv![
         "evaluate-odometry",
         "--est",
-        s(&f),
+        f,
         "--ref",
-        s(&g),
+        g,
         "--t-offset",
         "-1000",
         "--delta",
         "1",
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+        "--json"
+    ]
+    .ok()
+    .json();
     assert_eq!(out["matched"], 50);
     assert!(stat(&out, &["rpe", "trans_m", "max"]) < 1e-9);
     let one = w("one.tum", &line(0.0, 0.0));
-    let e = err(&["evaluate-odometry", "--est", s(&one), "--ref", s(&g)]);
+    let e = ugv!["evaluate-odometry", "--est", one, "--ref", g]
+        .code(1)
+        .stderr;
     assert!(
         e.contains("evaluation needs at least 2 poses, got 1"),
         "{e}"
@@ -308,7 +296,9 @@ fn degenerate_inputs_get_clear_errors() {
         "dup.tum",
         &(line(0.0, 0.0) + &line(0.1, 0.1) + &line(0.1, 0.2) + &line(0.2, 0.3)),
     );
-    let e = err(&["evaluate-odometry", "--est", s(&dup), "--ref", s(&g)]);
+    let e = ugv!["evaluate-odometry", "--est", dup, "--ref", g]
+        .code(1)
+        .stderr;
     assert!(
         e.contains("dup.tum")
             && e.contains("pose 2: stamp 0.1 does not follow 0.1")
@@ -316,26 +306,32 @@ fn degenerate_inputs_get_clear_errors() {
         "{e}"
     );
     let nan = w("nan.tum", &(line(0.0, 0.0) + "0.1 nan 0 0 0 0 0 1\n"));
-    let e = err(&["evaluate-odometry", "--est", s(&nan), "--ref", s(&g)]);
+    let e = ugv!["evaluate-odometry", "--est", nan, "--ref", g]
+        .code(1)
+        .stderr;
     assert!(
         e.contains("nan.tum: line 2, field 2: `nan` is not a finite number"),
         "{e}"
     );
     let short = w("short.tum", "0 0 0 0 0 0 1\n");
-    let e = err(&["evaluate-odometry", "--est", s(&short), "--ref", s(&g)]);
+    let e = ugv!["evaluate-odometry", "--est", short, "--ref", g]
+        .code(1)
+        .stderr;
     assert!(
         e.contains("line 1: expected 8 numbers (timestamp tx ty tz qx qy qz qw), found 7"),
         "{e}"
     );
-    let e = err(&[
+    let e = ugv![
         "evaluate-odometry",
         "--est",
-        s(&g),
+        g,
         "--ref",
-        s(&g),
+        g,
         "--delta",
-        "100",
-    ]);
+        "100"
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("delta 100 s produced no pose pairs (the trajectory spans 4.900 s)"),
         "{e}"
@@ -345,64 +341,67 @@ fn degenerate_inputs_get_clear_errors() {
         "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1 0 1 0 0 0 0 1 0\n",
     );
     let k2 = w("b.kitti", "1 0 0 0 0 1 0 0 0 0 1 0\n");
-    let e = err(&[
+    let e = ugv![
         "evaluate-odometry",
         "--est",
-        s(&k1),
+        k1,
         "--ref",
-        s(&k2),
+        k2,
         "--format",
-        "kitti",
-    ]);
+        "kitti"
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("differ in length (1 reference poses, 2 estimated)"),
         "{e}"
     );
-    let e = err(&[
+    let e = ugv![
         "evaluate-odometry",
         "--est",
-        s(&k1),
+        k1,
         "--ref",
-        s(&k1),
+        k1,
         "--format",
         "kitti",
         "--delta-unit",
-        "s",
-    ]);
+        "s"
+    ]
+    .code(1)
+    .stderr;
     assert!(e.contains("needs timed trajectories"), "{e}");
-    let (code, _, e) = run_text(&["evaluate-odometry", "--est", s(&g)]);
-    assert_eq!(code, 2, "{e}");
+    ugv!["evaluate-odometry", "--est", g].code(2);
 }
 
 #[test]
 fn fusion_ranks_easf_first_on_the_unseen_route_and_writes_a_full_report() {
-    let d = tempdir();
+    let d = Dir::new();
     let (sim_t, store_t) = campus(d.path(), "training", "300");
     let (_, store_u) = campus(d.path(), "unseen", "300");
-    let rep = d.path().join("rep");
+    let rep = d.join("rep");
     let drives = [
-        format!("{}@training", s(&store_t)),
-        format!("{}@unseen", s(&store_u)),
+        format!("{}@training", store_t.display()),
+        format!("{}@unseen", store_u.display()),
     ];
     let labels = sim_t.join("regions.geojson");
     let pipe = pipeline();
-    let args = [
-        "evaluate-odometry",
-        "--pipeline",
-        s(&pipe),
-        "--drives",
-        &drives[0],
-        &drives[1],
-        "--labels",
-        s(&labels),
-        "--out",
-        s(&rep),
-        "--json",
-    ];
-    let (code, out) = run_json(&args);
-    assert_eq!(code, 0, "{out}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(rep.join("report.json")).unwrap()).unwrap();
+    let report_to = |out: &Path| {
+        ugv![
+            "evaluate-odometry",
+            "--pipeline",
+            pipe,
+            "--drives",
+            drives[0],
+            drives[1],
+            "--labels",
+            labels,
+            "--out",
+            out,
+            "--json",
+        ]
+    };
+    let out = report_to(&rep).ok().json();
+    let report = read_json(rep.join("report.json"));
     assert_eq!(out, report);
     assert_valid(
         &validator("odometry-report.schema.json"),
@@ -503,17 +502,18 @@ fn fusion_ranks_easf_first_on_the_unseen_route_and_writes_a_full_report() {
         }
     }
     // The TUM files re-evaluate to the report's numbers (what evo users would do).
-    let (code, again) = run_json(&[
+    let again = ugv![
         "evaluate-odometry",
         "--est",
-        s(&rep.join("trajectories/unseen/easf.tum")),
+        rep.join("trajectories/unseen/easf.tum"),
         "--ref",
-        s(&rep.join("trajectories/unseen/ground_truth.tum")),
+        rep.join("trajectories/unseen/ground_truth.tum"),
         "--align",
         "se3",
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+        "--json"
+    ]
+    .ok()
+    .json();
     let m = method("easf");
     for k in ["mean", "rmse", "max"] {
         assert!(
@@ -542,29 +542,26 @@ fn fusion_ranks_easf_first_on_the_unseen_route_and_writes_a_full_report() {
         .count();
     assert!(off_share >= 5, "{csv}");
     // Deterministic: the same inputs give byte-identical reports.
-    let rep2 = d.path().join("rep2");
-    let mut args2 = args.to_vec();
-    args2[9] = s(&rep2);
-    let (code, _) = run_json(&args2);
-    assert_eq!(code, 0);
+    let rep2 = d.join("rep2");
+    report_to(&rep2).ok().json();
     assert!(tree(&rep) == tree(&rep2));
     // A classifier that is never confident falls back to the default λ: EASF = rigid.
-    let pred = d.path().join("pred.csv");
-    std::fs::write(&pred, "time_s,class,confidence\n0,off_road,0.0\n").unwrap();
-    let rep3 = d.path().join("rep3");
-    let (code, out3) = run_json(&[
+    let pred = d.write("pred.csv", "time_s,class,confidence\n0,off_road,0.0\n");
+    let rep3 = d.join("rep3");
+    let out3 = ugv![
         "evaluate-odometry",
         "--pipeline",
-        s(&pipeline()),
+        pipeline(),
         "--drives",
         &drives[1],
         "--predictions",
-        s(&pred),
+        pred,
         "--out",
-        s(&rep3),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{out3}");
+        rep3,
+        "--json"
+    ]
+    .ok()
+    .json();
     let ms = out3["drives"][0]["methods"].as_array().unwrap();
     assert_eq!(
         ms[2]["rpe"], ms[3]["rpe"],
@@ -574,21 +571,24 @@ fn fusion_ranks_easf_first_on_the_unseen_route_and_writes_a_full_report() {
 
 #[test]
 fn drive_form_names_what_is_missing() {
-    let d = tempdir();
+    let d = Dir::new();
     let (_, store) = campus(d.path(), "training", "20");
-    let bad = d.path().join("bad.toml");
-    let sensor = |role: &str| format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n");
+    let bad = d.join("bad.toml");
+    let sensor = |role: &str| {
+        format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n")
+    };
     std::fs::write(&bad, sensor("gnss")).unwrap();
-    let (code, _, e) = run_text(&[
+    let e = ugv![
         "evaluate-odometry",
         "--pipeline",
-        s(&bad),
+        bad,
         "--drives",
-        s(&store),
+        store,
         "--out",
-        s(&d.path().join("r")),
-    ]);
-    assert_eq!(code, 1);
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("no `gnss` stream, which sensor `lidar_odom` reads; the drive has:")
             && e.contains("/wheel/odom"),
@@ -596,36 +596,37 @@ fn drive_form_names_what_is_missing() {
     );
     // A role no drive can have is a config error naming the key and the roles there are.
     std::fs::write(&bad, sensor("lidar_odom")).unwrap();
-    let (code, _, e) = run_text(&[
+    let e = ugv![
         "evaluate-odometry",
         "--pipeline",
-        s(&bad),
+        bad,
         "--drives",
-        s(&store),
+        store,
         "--out",
-        s(&d.path().join("r")),
-    ]);
-    assert_eq!(code, 1);
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("unknown variant `lidar_odom`, expected one of `camera`")
             && e.contains("in `sensors.role`"),
         "{e}"
     );
-    assert!(!d.path().join("r").exists());
-    let pred = d.path().join("p.csv");
-    std::fs::write(&pred, "1714564780.0,desert,0.9\n").unwrap();
-    let (code, _, e) = run_text(&[
+    assert!(!d.join("r").exists());
+    let pred = d.write("p.csv", "1714564780.0,desert,0.9\n");
+    let e = ugv![
         "evaluate-odometry",
         "--pipeline",
-        s(&pipeline()),
+        pipeline(),
         "--drives",
-        s(&store),
+        store,
         "--predictions",
-        s(&pred),
+        pred,
         "--out",
-        s(&d.path().join("r")),
-    ]);
-    assert_eq!(code, 1);
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("p.csv: line 1: class `desert` is not one of industrial, parking_lot, off_road"),
         "{e}"
@@ -700,34 +701,34 @@ fn the_ekf_agrees_with_filterpy() {
         let (x, p) = snap(&f);
         steps.push(serde_json::json!({"rows": rows, "z": z, "R": r, "accepted": accepted, "d2": d2, "gate": gate, "x": x, "P": p}));
     }
-    let d = tempdir();
-    let file = d.path().join("scenario.json");
+    let d = Dir::new();
     let p0v: Vec<Vec<f64>> = (0..5)
         .map(|i| (0..5).map(|j| p0[(i, j)]).collect())
         .collect();
     let sc = serde_json::json!({"x0": x0.iter().copied().collect::<Vec<f64>>(), "P0": p0v, "q": q, "steps": steps});
-    std::fs::write(&file, serde_json::to_string(&sc).unwrap()).unwrap();
-    let out = py_check(&py, "check_filterpy.py", &[s(&file)]);
+    let file = d.write("scenario.json", serde_json::to_string(&sc).unwrap());
+    let out = py_check(&py, "check_filterpy.py", &[file.as_os_str()]);
     assert!(out.contains("filterpy agrees on 600 steps"), "{out}");
 }
 
 #[test]
 fn driving_quality_measures_the_corridor_walls_per_direction() {
-    let d = tempdir();
+    let d = Dir::new();
     let store = corridor_store(d.path(), "drive", "30", "2");
     let recipe = corridor_recipe();
-    let rep = d.path().join("rep");
-    let (code, out) = run_json(&[
+    let rep = d.join("rep");
+    let out = ugv![
         "evaluate-odometry",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&store),
+        store,
         "--out",
-        s(&rep),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{out}");
+        rep,
+        "--json"
+    ]
+    .ok()
+    .json();
     assert_valid(
         &validator("odometry-report.schema.json"),
         &out,

@@ -17,8 +17,7 @@ const CONTAINERS: [&str; 7] = [
 ];
 
 fn expected() -> serde_json::Value {
-    let p = fixtures().join("peer-written/expected.json");
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    read_json(fixtures().join("peer-written/expected.json"))
 }
 
 fn num(v: &serde_json::Value) -> f64 {
@@ -30,19 +29,13 @@ fn num(v: &serde_json::Value) -> f64 {
 
 #[test]
 fn every_container_ingests_to_identical_stores_with_the_peer_values() {
-    let d = tempdir();
+    let d = Dir::new();
     let mut first: Option<Vec<(String, Vec<u8>)>> = None;
     let e = expected();
     for c in CONTAINERS {
-        let out = d.path().join(format!("drive-{c}"));
+        let out = d.join(format!("drive-{c}"));
         let input = fixtures().join("peer-written").join(c);
-        let (code, _, err) = run_text(&[
-            "ingest",
-            input.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(code, 0, "{c}: {err}");
+        ugv!["ingest", input, "--out", out].ok();
         let data: Vec<(String, Vec<u8>)> = tree(&out)
             .into_iter()
             .filter(|(n, _)| n != "drive.json")
@@ -58,8 +51,7 @@ fn every_container_ingests_to_identical_stores_with_the_peer_values() {
         }
 
         // values of the wheel odometry and the steering command, as the peers wrote them
-        let m: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+        let m = read_json(out.join("drive.json"));
         let odom =
             read_table(&out.join(m["streams"]["wheel_odom"]["table"].as_str().unwrap())).unwrap();
         let want = &e["topics"]["/wheel/odom"]["messages"];

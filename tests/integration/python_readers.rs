@@ -26,30 +26,17 @@ fn pyarrow_and_a_spec_reader_read_the_drive_store() {
         );
         return;
     };
-    let d = tempdir();
+    let d = Dir::new();
     for c in ["ros1-bz2.bag", "ros2_sqlite3", "ros2.mcap"] {
-        let out = d.path().join(format!("drive-{c}"));
+        let out = d.join(format!("drive-{c}"));
         let input = fixtures().join("peer-written").join(c);
-        let (code, _, err) = run_text(&[
-            "ingest",
-            input.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(code, 0, "{err}");
+        ugv!["ingest", input, "--out", out].ok();
         let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/python/read_drive_store.py");
-        let o = Command::new(&py)
+        Cmd::new(&py)
             .arg(script)
             .arg(&out)
             .arg(fixtures().join("peer-written/expected.json"))
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{c}: {}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
+            .ok();
     }
 }

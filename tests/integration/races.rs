@@ -4,36 +4,13 @@
 //! clearly; many concurrent runs into different outputs give what sequential runs give.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
 
 use crate::util::*;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn spawn(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_ugvdata"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn code(o: &Output) -> i32 {
-    o.status.code().unwrap_or(-1)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// Everything under `dir` except `drive.json` (which names its own path), plus the manifest's
 /// inputs hash.
 fn store_content(dir: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("drive.json")).unwrap()).unwrap();
+    let m = read_json(dir.join("drive.json"));
     let files = tree(dir)
         .into_iter()
         .filter(|(n, _)| n != "drive.json")
@@ -58,7 +35,7 @@ fn lost(err: &str) -> bool {
 
 #[test]
 fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
-    let d = tempdir();
+    let d = Dir::new();
     let bags = [
         fixtures().join("ros1/test1.bag"),
         fixtures().join("ros1/example.bag"),
@@ -67,41 +44,36 @@ fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
         .iter()
         .enumerate()
         .map(|(i, b)| {
-            let out = d.path().join(format!("ref{i}"));
-            let (c, _, err) = run_text(&["ingest", s(b), "--out", s(&out)]);
-            assert_eq!(c, 0, "{err}");
+            let out = d.join(format!("ref{i}"));
+            ugv!["ingest", b, "--out", out].ok();
             store_content(&out)
         })
         .collect();
-    let arena = d.path().join("arena");
-    std::fs::create_dir(&arena).unwrap();
+    let arena = d.mkdir("arena");
     let mut wins = [0usize; 2];
     for rep in 0..20 {
         let out = arena.join(format!("drive{rep}"));
         // Alternate who starts first.
         let order = if rep % 2 == 0 { [0, 1] } else { [1, 0] };
-        let children: Vec<(usize, Child)> = order
+        let children: Vec<(usize, Running)> = order
             .iter()
-            .map(|&i| (i, spawn(&["ingest", s(&bags[i]), "--out", s(&out)])))
+            .map(|&i| (i, ugv!["ingest", bags[i], "--out", out].spawn()))
             .collect();
-        let outs: Vec<(usize, Output)> = children
-            .into_iter()
-            .map(|(i, c)| (i, c.wait_with_output().unwrap()))
-            .collect();
+        let outs: Vec<(usize, Out)> = children.into_iter().map(|(i, c)| (i, c.wait())).collect();
         let winners: Vec<usize> = outs
             .iter()
-            .filter(|(_, o)| code(o) == 0)
+            .filter(|(_, o)| o.code == 0)
             .map(|p| p.0)
             .collect();
         assert_eq!(
             winners.len(),
             1,
             "rep {rep}: {:?}",
-            outs.iter().map(|(_, o)| stderr(o)).collect::<Vec<_>>()
+            outs.iter().map(|(_, o)| &o.stderr).collect::<Vec<_>>()
         );
-        for (_, o) in outs.iter().filter(|(_, o)| code(o) != 0) {
-            assert_eq!(code(o), 1, "rep {rep}: {}", stderr(o));
-            assert!(lost(&stderr(o)), "rep {rep}: {}", stderr(o));
+        for (_, o) in outs.iter().filter(|(_, o)| o.code != 0) {
+            assert_eq!(o.code, 1, "rep {rep}: {}", o.stderr);
+            assert!(lost(&o.stderr), "rep {rep}: {}", o.stderr);
         }
         let w = winners[0];
         wins[w] += 1;
@@ -120,7 +92,7 @@ fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
 
 #[test]
 fn racing_force_replaces_never_leave_a_half_store() {
-    let d = tempdir();
+    let d = Dir::new();
     let bags = [
         fixtures().join("ros1/test1.bag"),
         fixtures().join("ros1/example.bag"),
@@ -129,38 +101,30 @@ fn racing_force_replaces_never_leave_a_half_store() {
         .iter()
         .enumerate()
         .map(|(i, b)| {
-            let out = d.path().join(format!("ref{i}"));
-            let (c, _, err) = run_text(&["ingest", s(b), "--out", s(&out)]);
-            assert_eq!(c, 0, "{err}");
+            let out = d.join(format!("ref{i}"));
+            ugv!["ingest", b, "--out", out].ok();
             store_content(&out)
         })
         .collect();
-    let arena = d.path().join("arena");
-    std::fs::create_dir(&arena).unwrap();
+    let arena = d.mkdir("arena");
     let out = arena.join("drive");
-    let (c, _, err) = run_text(&["ingest", s(&bags[0]), "--out", s(&out)]);
-    assert_eq!(c, 0, "{err}");
+    ugv!["ingest", bags[0], "--out", out].ok();
     for rep in 0..10 {
-        let children: Vec<(usize, Child)> = [0usize, 1]
+        let children: Vec<(usize, Running)> = [0usize, 1]
             .iter()
-            .map(|&i| {
-                (
-                    i,
-                    spawn(&["ingest", s(&bags[i]), "--out", s(&out), "--force"]),
-                )
-            })
+            .map(|&i| (i, ugv!["ingest", bags[i], "--out", out, "--force"].spawn()))
             .collect();
         let mut last_ok = None;
         for (i, c) in children {
-            let o = c.wait_with_output().unwrap();
-            match code(&o) {
+            let o = c.wait();
+            match o.code {
                 0 => last_ok = Some(i),
                 1 => assert!(
-                    stderr(&o).contains("another run is writing it"),
+                    o.stderr.contains("another run is writing it"),
                     "{}",
-                    stderr(&o)
+                    o.stderr
                 ),
-                c => panic!("rep {rep}: exit {c}: {}", stderr(&o)),
+                c => panic!("rep {rep}: exit {c}: {}", o.stderr),
             }
         }
         assert!(last_ok.is_some(), "rep {rep}: neither run published");
@@ -180,7 +144,7 @@ fn racing_force_replaces_never_leave_a_half_store() {
 /// A short simulated corridor drive ingested into `out`.
 fn corridor(root: &Path, seed: &str, out: &Path) -> PathBuf {
     let sim = root.join(format!("sim{seed}"));
-    let (c, _, err) = run_text(&[
+    ugv![
         "simulate",
         "--world",
         "corridor",
@@ -193,71 +157,69 @@ fn corridor(root: &Path, seed: &str, out: &Path) -> PathBuf {
         "--truth-seconds",
         "0",
         "--out",
-        s(&sim),
-    ]);
-    assert_eq!(c, 0, "{err}");
+        sim
+    ]
+    .ok();
     let bag = sim.join("drive.bag");
-    let (c, _, err) = run_text(&[
+    ugv![
         "ingest",
-        s(&bag),
+        bag,
         "--pipeline",
-        s(&corridor_recipe()),
+        corridor_recipe(),
         "--out",
-        s(out),
-        "--force",
-    ]);
-    assert_eq!(c, 0, "{err}");
+        out,
+        "--force"
+    ]
+    .ok();
     bag
 }
 
-fn build(store: &Path, out: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ugvdata"))
-        .args([
-            "build-dataset",
-            "--pipeline",
-            s(&corridor_recipe()),
-            "--drives",
-            s(store),
-            "--out",
-            s(out),
-            "--format",
-            "parquet",
-            "--force",
-        ])
-        .output()
-        .unwrap()
+/// `build-dataset` of `store` into `out` (parquet, `--force`), run to the end.
+fn build(store: &Path, out: &Path) -> Out {
+    ugv![
+        "build-dataset",
+        "--pipeline",
+        corridor_recipe(),
+        "--drives",
+        store,
+        "--out",
+        out,
+        "--format",
+        "parquet",
+        "--force",
+    ]
+    .run()
 }
 
 #[test]
 fn a_reader_during_a_replace_reads_one_store_whole_or_fails_clearly() {
-    let d = tempdir();
-    let store = d.path().join("drive");
+    let d = Dir::new();
+    let store = d.join("drive");
     // Reference datasets of each version of the store, built from the same path.
     let bag_a = corridor(d.path(), "11", &store);
-    let o = build(&store, &d.path().join("ref-a"));
-    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    build(&store, &d.join("ref-a")).expect_code(0);
     let bag_b = corridor(d.path(), "12", &store);
-    let o = build(&store, &d.path().join("ref-b"));
-    assert_eq!(code(&o), 0, "{}", stderr(&o));
-    let (ref_a, ref_b) = (tree(&d.path().join("ref-a")), tree(&d.path().join("ref-b")));
+    build(&store, &d.join("ref-b")).expect_code(0);
+    let (ref_a, ref_b) = (tree(&d.join("ref-a")), tree(&d.join("ref-b")));
     assert!(ref_a != ref_b);
     let (mut whole, mut failed) = (0, 0);
     for rep in 0..8 {
         let bag = if rep % 2 == 0 { &bag_a } else { &bag_b };
-        let writer = spawn(&[
+        let writer = ugv![
             "ingest",
-            s(bag),
+            bag,
             "--pipeline",
-            s(&corridor_recipe()),
+            corridor_recipe(),
             "--out",
-            s(&store),
-            "--force",
-        ]);
-        let ds = d.path().join(format!("ds{rep}"));
+            store,
+            "--force"
+        ]
+        .spawn();
+        let ds = d.join(format!("ds{rep}"));
         let o = build(&store, &ds);
-        let w = writer.wait_with_output().unwrap();
-        assert_eq!(code(&w), 0, "{}", stderr(&w));
-        if code(&o) == 0 {
+        let w = writer.wait();
+        assert_eq!(w.code, 0, "{}", w.stderr);
+        if o.code == 0 {
             let t = tree(&ds);
             assert!(
                 t == ref_a || t == ref_b,
@@ -265,7 +227,7 @@ fn a_reader_during_a_replace_reads_one_store_whole_or_fails_clearly() {
             );
             whole += 1;
         } else {
-            let err = stderr(&o);
+            let err = o.stderr;
             assert!(
                 err.contains("was replaced while it was being read"),
                 "rep {rep}: {err}"
@@ -279,7 +241,7 @@ fn a_reader_during_a_replace_reads_one_store_whole_or_fails_clearly() {
 
 #[test]
 fn concurrent_runs_into_different_outputs_equal_sequential_runs() {
-    let d = tempdir();
+    let d = Dir::new();
     let bags: Vec<PathBuf> = ["test1.bag", "test2.bag", "example.bag", "example-lz4.bag"]
         .iter()
         .map(|b| fixtures().join("ros1").join(b))
@@ -288,24 +250,22 @@ fn concurrent_runs_into_different_outputs_equal_sequential_runs() {
         .iter()
         .enumerate()
         .map(|(i, b)| {
-            let out = d.path().join(format!("seq{i}"));
-            let (c, _, err) = run_text(&["ingest", s(b), "--out", s(&out)]);
-            assert_eq!(c, 0, "{err}");
+            let out = d.join(format!("seq{i}"));
+            ugv!["ingest", b, "--out", out].ok();
             store_content(&out)
         })
         .collect();
-    let par = d.path().join("par");
-    std::fs::create_dir(&par).unwrap();
-    let children: Vec<(usize, Child)> = (0..8)
+    let par = d.mkdir("par");
+    let children: Vec<(usize, Running)> = (0..8)
         .map(|k| {
             let i = k % bags.len();
             let out = par.join(format!("drive{k}"));
-            (i, spawn(&["ingest", s(&bags[i]), "--out", s(&out)]))
+            (i, ugv!["ingest", bags[i], "--out", out].spawn())
         })
         .collect();
     for (k, (i, c)) in children.into_iter().enumerate() {
-        let o = c.wait_with_output().unwrap();
-        assert_eq!(code(&o), 0, "{}", stderr(&o));
+        let o = c.wait();
+        assert_eq!(o.code, 0, "{}", o.stderr);
         assert!(
             store_content(&par.join(format!("drive{k}"))) == seq[i],
             "drive{k}"

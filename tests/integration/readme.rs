@@ -11,9 +11,8 @@
 //! are skipped, saying so, without it.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use crate::util::tempdir;
+use crate::util::{Cmd, Dir};
 
 /// One command of a README block: the text as written and what the test runs.
 #[derive(Debug)]
@@ -137,9 +136,9 @@ fn every_readme_command_works_as_written() {
         "README shows {} commands: did the blocks stop being ```sh?",
         lines.len()
     );
-    let dir = tempdir();
+    let dir = Dir::new();
     for name in ["fixtures", "pipelines", "docs"] {
-        std::os::unix::fs::symlink(repo.join(name), dir.path().join(name)).unwrap();
+        std::os::unix::fs::symlink(repo.join(name), dir.join(name)).unwrap();
     }
     let path = search_path(dir.path());
     let has_python = std::env::var_os("UGVDATA_PYTHON").is_some();
@@ -159,22 +158,16 @@ fn every_readme_command_works_as_written() {
             );
             continue;
         }
-        let o = Command::new("bash")
+        let o = Cmd::new("bash")
             .args(["-o", "pipefail", "-c", &cmd])
             .current_dir(dir.path())
             .env("PATH", &path)
-            .output()
-            .unwrap();
-        let code = o.status.code().unwrap_or(-1);
+            .run();
+        let code = o.code;
         assert_eq!(
-            code,
-            l.expect,
+            code, l.expect,
             "README block {} line `{}` exited {code}, the README says {}\nstdout:\n{}\nstderr:\n{}",
-            l.block,
-            l.text,
-            l.expect,
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
+            l.block, l.text, l.expect, o.stdout, o.stderr
         );
         ran += 1;
     }

@@ -3,30 +3,25 @@
 //! commit leaves no visible release, and the Python loading example runs on it.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
-use crate::util::{corridor_recipe, corridor_store, run_json, run_text, tempdir};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use crate::util::{corridor_recipe, corridor_store, read_json, ugv, Cmd, Dir};
 
 /// A small corridor dataset (simulated, ingested, built).
 fn dataset(root: &Path, seconds: &str) -> PathBuf {
     let drive = corridor_store(root, &format!("drive{seconds}"), seconds, "4");
     let recipe = corridor_recipe();
     let ds = root.join(format!("ds{seconds}"));
-    let (code, _, err) = run_text(&[
+    ugv![
         "build-dataset",
         "--pipeline",
-        s(&recipe),
+        recipe,
         "--drives",
-        s(&drive),
+        drive,
         "--out",
-        s(&ds),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        ds
+    ]
+    .ok();
     ds
 }
 
@@ -44,57 +39,51 @@ fn copy_tree(from: &Path, to: &Path) {
     }
 }
 
+/// `verify --json` and `verify` on `dir` both exit 1; returns the JSON and the text report.
 fn verify_fails(dir: &Path) -> (serde_json::Value, String) {
-    let (code, out, err) = run_text(&["verify", s(dir), "--json"]);
-    assert_eq!(code, 1, "{out}{err}");
-    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let v = ugv!["verify", dir, "--json"].code(1).json();
     assert_eq!(v["ok"], false);
-    let (code, _, text) = run_text(&["verify", s(dir)]);
-    assert_eq!(code, 1);
+    let text = ugv!["verify", dir].code(1).stderr;
     (v, text)
 }
 
 #[test]
 fn release_verifies_and_every_kind_of_damage_is_caught() {
-    let d = tempdir();
+    let d = Dir::new();
     let ds = dataset(d.path(), "12");
-    let rels = d.path().join("releases");
-    let (code, out) = run_json(&[
+    let rels = d.join("releases");
+    let out = ugv![
         "release",
         "--dataset",
-        s(&ds),
+        ds,
         "--version",
         "1.0.0",
         "--out",
-        s(&rels),
+        rels,
         "--license",
         "CC-BY-4.0",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{out}");
+        "--json"
+    ]
+    .ok()
+    .json();
     let rel = PathBuf::from(out["path"].as_str().unwrap());
     assert_eq!(rel, rels.join("corridor-steering-1.0.0"));
     // sha256sum reads SHA256SUMS as written.
-    let o = Command::new("sha256sum")
+    Cmd::new("sha256sum")
         .arg("-c")
         .arg("SHA256SUMS")
         .current_dir(&rel)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
-    let (code, v) = run_json(&["verify", s(&rel), "--json"]);
-    assert_eq!(code, 0, "{v}");
+        .ok();
+    let v = ugv!["verify", rel, "--json"].ok().json();
     assert_valid(&validator("verify.schema.json"), &v, "verify --json");
     assert_eq!(v["kind"], "release");
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(rel.join("manifest.json")).unwrap()).unwrap();
+    let manifest = read_json(rel.join("manifest.json"));
     assert_eq!(
         v["samples"].as_u64().unwrap(),
         2 * manifest["samples"].as_u64().unwrap(),
         "tar and parquet both re-read"
     );
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(rel.join("release.json")).unwrap()).unwrap();
+    let info = read_json(rel.join("release.json"));
     assert_valid(&validator("release.schema.json"), &info, "release.json");
     assert_eq!(info["license"], "CC-BY-4.0");
     let card = std::fs::read_to_string(rel.join("README.md")).unwrap();
@@ -129,7 +118,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         .collect();
     assert!(files.len() >= 10, "{files:?}");
     for (k, f) in files.iter().enumerate() {
-        let c = d.path().join(format!("flip{k}"));
+        let c = d.join(format!("flip{k}"));
         copy_tree(&rel, &c);
         let p = c.join(f);
         let mut b = std::fs::read(&p).unwrap();
@@ -146,7 +135,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         );
     }
     // A truncated shard names the shard and the last sample read.
-    let c = d.path().join("trunc");
+    let c = d.join("trunc");
     copy_tree(&rel, &c);
     let tar = c.join("train-000000.tar");
     let b = std::fs::read(&tar).unwrap();
@@ -164,7 +153,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         "{v}"
     );
     // Missing and extra files.
-    let c = d.path().join("missing");
+    let c = d.join("missing");
     copy_tree(&rel, &c);
     std::fs::remove_file(c.join("stats.json")).unwrap();
     let (_, text) = verify_fails(&c);
@@ -172,7 +161,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         text.contains("stats.json: listed in SHA256SUMS but missing"),
         "{text}"
     );
-    let c = d.path().join("extra");
+    let c = d.join("extra");
     copy_tree(&rel, &c);
     std::fs::write(c.join("notes.txt"), "hello").unwrap();
     let (_, text) = verify_fails(&c);
@@ -181,71 +170,70 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         "{text}"
     );
     // The dataset directory itself verifies without SHA256SUMS, and catches damage too.
-    let (code, v) = run_json(&["verify", s(&ds), "--json"]);
-    assert_eq!((code, v["kind"].as_str()), (0, Some("dataset")), "{v}");
+    let v = ugv!["verify", ds, "--json"].ok().json();
+    assert_eq!(v["kind"].as_str(), Some("dataset"), "{v}");
 
     // Never overwritten; bad versions and missing licences are refused.
-    let (code, _, e) = run_text(&[
+    let e = ugv![
         "release",
         "--dataset",
-        s(&ds),
+        ds,
         "--version",
         "1.0.0",
         "--out",
-        s(&rels),
+        rels,
         "--license",
-        "CC-BY-4.0",
-    ]);
-    assert_eq!(code, 1);
+        "CC-BY-4.0"
+    ]
+    .code(1)
+    .stderr;
     assert!(
         e.contains("already exists: a released version is never overwritten"),
         "{e}"
     );
-    let (code, _, e) = run_text(&[
+    let e = ugv![
         "release",
         "--dataset",
-        s(&ds),
+        ds,
         "--version",
         "1.0",
         "--out",
-        s(&rels),
+        rels,
         "--license",
-        "CC-BY-4.0",
-    ]);
-    assert!(
-        code == 1 && e.contains("expected a semantic version X.Y.Z"),
-        "{e}"
-    );
-    let (code, _, e) = run_text(&[
+        "CC-BY-4.0"
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("expected a semantic version X.Y.Z"), "{e}");
+    let e = ugv![
         "release",
         "--dataset",
-        s(&ds),
+        ds,
         "--version",
         "1.0.1",
         "--out",
-        s(&rels),
-    ]);
-    assert!(code == 1 && e.contains("no licence"), "{e}");
+        rels
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("no licence"), "{e}");
 
     // A crash after staging leaves the staging directory and no release; a re-run publishes.
-    let o = Command::new(env!("CARGO_BIN_EXE_ugvdata"))
-        .args([
-            "release",
-            "--dataset",
-            s(&ds),
-            "--version",
-            "1.1.0",
-            "--out",
-            s(&rels),
-            "--license",
-            "CC-BY-4.0",
-            "--previous",
-            s(&rel),
-        ])
-        .env("UGVDATA_RELEASE_CRASH_BEFORE_COMMIT", "1")
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(70));
+    ugv![
+        "release",
+        "--dataset",
+        ds,
+        "--version",
+        "1.1.0",
+        "--out",
+        rels,
+        "--license",
+        "CC-BY-4.0",
+        "--previous",
+        rel,
+    ]
+    .env("UGVDATA_RELEASE_CRASH_BEFORE_COMMIT", "1")
+    .code(70);
     assert!(!rels.join("corridor-steering-1.1.0").exists());
     let staged = |rels: &Path| -> Vec<String> {
         std::fs::read_dir(rels)
@@ -259,21 +247,22 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         1,
         "the crashed run's staging directory stays"
     );
-    let (code, out) = run_json(&[
+    ugv![
         "release",
         "--dataset",
-        s(&ds),
+        ds,
         "--version",
         "1.1.0",
         "--out",
-        s(&rels),
+        rels,
         "--license",
         "CC-BY-4.0",
         "--previous",
-        s(&rel),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{out}");
+        rel,
+        "--json"
+    ]
+    .ok()
+    .json();
     assert!(staged(&rels).is_empty(), "the next run swept it");
     let rel2 = rels.join("corridor-steering-1.1.0");
     let log = std::fs::read_to_string(rel2.join("CHANGELOG.md")).unwrap();
@@ -283,8 +272,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
             && log.contains("- changed: `README.md`, `release.json`"),
         "{log}"
     );
-    let (code, _) = run_json(&["verify", s(&rel2), "--json"]);
-    assert_eq!(code, 0);
+    ugv!["verify", rel2, "--json"].ok().json();
     // Shards are the same bytes as in 1.0.0.
     assert_eq!(
         std::fs::read(rel2.join("train-000000.tar")).unwrap(),
@@ -312,9 +300,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
             "the example imports {m}"
         );
     }
-    let o = Command::new(py).arg(&example).arg(&rel2).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = Cmd::new(py).arg(&example).arg(&rel2).ok().json();
     assert_eq!(v["samples"], manifest["samples"]);
     assert_eq!(v["schedule_checked"], manifest["samples"]);
     for c in 0..3 {

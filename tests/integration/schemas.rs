@@ -6,8 +6,7 @@ pub(crate) fn validator(name: &str) -> jsonschema::Validator {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("schemas")
         .join(name);
-    let schema: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let schema = read_json(&p);
     jsonschema::validator_for(&schema)
         .unwrap_or_else(|e| panic!("{name} is not a valid schema: {e}"))
 }
@@ -23,7 +22,7 @@ pub(crate) fn assert_valid(v: &jsonschema::Validator, doc: &serde_json::Value, w
 #[test]
 fn drive_manifests_validate() {
     let v = validator("drive-manifest.schema.json");
-    let d = tempdir();
+    let d = Dir::new();
     let cases: &[&[&str]] = &[
         &["ros1/test1.bag", "pcap/my.pcap"],
         &["ros1/embag-test.bag"],
@@ -31,19 +30,14 @@ fn drive_manifests_validate() {
         &["ros1/no-messages.bag"],
     ];
     for (i, inputs) in cases.iter().enumerate() {
-        let out = d.path().join(format!("d{i}"));
-        let mut args: Vec<String> = vec!["ingest".into()];
-        args.extend(
-            inputs
-                .iter()
-                .map(|p| fixtures().join(p).display().to_string()),
-        );
-        args.extend(["--out".into(), out.display().to_string()]);
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let (code, _, err) = run_text(&args);
-        assert!(code == 0 || code == 3, "{inputs:?}: {err}");
-        let m: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+        let out = d.join(format!("d{i}"));
+        let o = ugv!["ingest"]
+            .args(inputs.iter().map(|p| fixtures().join(p)))
+            .arg("--out")
+            .arg(&out)
+            .run();
+        assert!(o.code == 0 || o.code == 3, "{inputs:?}: {}", o.stderr);
+        let m = read_json(out.join("drive.json"));
         assert_valid(&v, &m, &format!("{inputs:?}"));
     }
 }
@@ -58,37 +52,29 @@ fn info_json_validates() {
         "pcap/velodyne_example.pcap",
     ] {
         let p = fixtures().join(f);
-        let (_, doc) = run_json(&["info", p.to_str().unwrap(), "--json"]);
+        let doc = ugv!["info", p, "--json"].run().json();
         assert_valid(&v, &doc, f);
     }
 }
 
 #[test]
 fn ingest_json_and_drive_info_validate() {
-    let d = tempdir();
-    let out = d.path().join("d");
+    let d = Dir::new();
+    let out = d.join("d");
     let bag = fixtures().join("ros1/test2.bag");
-    let (code, doc) = run_json(&[
-        "ingest",
-        bag.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+    let doc = ugv!["ingest", bag, "--out", out, "--json"].ok().json();
     assert_valid(
         &validator("ingest-summary.schema.json"),
         &doc,
         "ingest --json",
     );
-    let (code, doc) = run_json(&["info", out.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 0);
+    let doc = ugv!["info", out, "--json"].ok().json();
     assert_valid(
         &validator("drive-manifest.schema.json"),
         &doc,
         "info <drive> --json",
     );
-    let (_, text, _) = run_text(&["info", out.to_str().unwrap()]);
+    let text = ugv!["info", out].run().stdout;
     assert!(
         text.contains("/jackal_velocity_controller/odom") && text.contains("3060"),
         "{text}"
@@ -98,7 +84,7 @@ fn ingest_json_and_drive_info_validate() {
 #[test]
 fn lidar_summary_validates() {
     let v = validator("lidar-scans.schema.json");
-    let d = tempdir();
+    let d = Dir::new();
     for (i, f) in [
         "pcap/velodyne_vlp16.pcap",
         "pcap/my.pcap",
@@ -107,14 +93,10 @@ fn lidar_summary_validates() {
     .iter()
     .enumerate()
     {
-        let out = d.path().join(format!("l{i}"));
-        let (_, doc) = run_json(&[
-            "lidar",
-            fixtures().join(f).to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-        ]);
+        let out = d.join(format!("l{i}"));
+        let doc = ugv!["lidar", fixtures().join(f), "--out", out, "--json"]
+            .run()
+            .json();
         assert_valid(&v, &doc, f);
     }
 }
@@ -123,54 +105,42 @@ fn lidar_summary_validates() {
 fn a_wrong_manifest_is_rejected() {
     // the schema is strict enough to catch a renamed or mistyped field
     let v = validator("drive-manifest.schema.json");
-    let d = tempdir();
-    let out = d.path().join("d");
-    run_text(&[
-        "ingest",
-        fixtures().join("ros1/test2.bag").to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let mut m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("drive.json")).unwrap()).unwrap();
+    let d = Dir::new();
+    let out = d.join("d");
+    ugv!["ingest", fixtures().join("ros1/test2.bag"), "--out", out].run();
+    let mut m = read_json(out.join("drive.json"));
     m["streams"]["imu"]["count"] = serde_json::json!("many");
     assert!(!v.is_valid(&m));
 }
 
 #[test]
 fn simulate_and_demo_reports_validate() {
-    let d = tempdir();
-    let sim = d.path().join("sim");
-    let (code, doc) = run_json(&[
+    let d = Dir::new();
+    let sim = d.join("sim");
+    let doc = ugv![
         "simulate",
         "--world",
         "campus",
         "--seconds",
         "2",
         "--out",
-        sim.to_str().unwrap(),
+        sim,
         "--lidar-pcap",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{doc}");
+        "--json"
+    ]
+    .ok()
+    .json();
     let v = validator("simulate-summary.schema.json");
     assert_valid(&v, &doc, "simulate --json");
-    let file: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(sim.join("simulate.json")).unwrap()).unwrap();
+    let file = read_json(sim.join("simulate.json"));
     assert_valid(&v, &file, "simulate.json");
     let mut bad = file.clone();
     bad["options"]["world"] = serde_json::json!("moon");
     assert!(!v.is_valid(&bad));
-    let demo = d.path().join("demo");
-    let (code, doc) = run_json(&[
-        "demo",
-        "--out",
-        demo.to_str().unwrap(),
-        "--seconds",
-        "2",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{doc}");
+    let demo = d.join("demo");
+    let doc = ugv!["demo", "--out", demo, "--seconds", "2", "--json"]
+        .ok()
+        .json();
     assert_valid(&validator("demo.schema.json"), &doc, "demo --json");
 }
 

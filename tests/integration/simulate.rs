@@ -7,18 +7,17 @@ use std::process::Command;
 
 use crate::util::*;
 
+/// `simulate --out <out> <extra>` on `threads` rayon threads; asserts exit 0.
 fn simulate(out: &Path, extra: &[&str], threads: &str) {
-    let o = Command::new(env!("CARGO_BIN_EXE_ugvdata"))
-        .env("RAYON_NUM_THREADS", threads)
-        .args(["simulate", "--out", out.to_str().unwrap()])
+    ugv!["simulate", "--out", out]
         .args(extra)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .env("RAYON_NUM_THREADS", threads)
+        .ok();
 }
 
+/// The run's `simulate.json`.
 fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(dir.join("simulate.json")).unwrap()).unwrap()
+    read_json(dir.join("simulate.json"))
 }
 
 const SHORT: &[&str] = &[
@@ -35,8 +34,8 @@ const SHORT: &[&str] = &[
 
 #[test]
 fn same_options_give_byte_identical_files_on_any_thread_count() {
-    let d = tempdir();
-    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    let d = Dir::new();
+    let (a, b) = (d.join("a"), d.join("b"));
     simulate(&a, SHORT, "1");
     simulate(&b, SHORT, "2");
     let (ta, tb) = (tree(&a), tree(&b));
@@ -54,7 +53,7 @@ fn same_options_give_byte_identical_files_on_any_thread_count() {
         }
     }
     // A different seed is a different drive.
-    let c = d.path().join("c");
+    let c = d.join("c");
     let mut other: Vec<&str> = SHORT.to_vec();
     other[3] = "12";
     simulate(&c, &other, "2");
@@ -66,8 +65,8 @@ fn same_options_give_byte_identical_files_on_any_thread_count() {
 
 #[test]
 fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
-    let d = tempdir();
-    let sim = d.path().join("sim");
+    let d = Dir::new();
+    let sim = d.join("sim");
     simulate(
         &sim,
         &[
@@ -94,19 +93,15 @@ fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
     assert!((3012..=3020).contains(&packets), "{packets}");
     assert_eq!(s["position_packets"], 4);
     for f in ["drive.bag", "drive.mcap"] {
-        let (code, info) = run_json(&["info", sim.join(f).to_str().unwrap(), "--json", "--scan"]);
-        assert_eq!(code, 0, "{f}: {info}");
+        let info = ugv!["info", sim.join(f), "--json", "--scan"].ok().json();
         for t in info["topics"].as_array().unwrap() {
             let topic = t["topic"].as_str().unwrap();
             assert_eq!(t["count"], s["messages"][topic], "{f} {topic}");
         }
     }
-    let (code, info) = run_json(&[
-        "info",
-        sim.join("velodyne.pcap").to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0);
+    let info = ugv!["info", sim.join("velodyne.pcap"), "--json"]
+        .ok()
+        .json();
     let data = info["topics"]
         .as_array()
         .unwrap()
@@ -117,17 +112,18 @@ fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
     assert_eq!(data["count"].as_u64().unwrap(), packets);
 
     let pipeline = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-environment.toml");
-    let drive = d.path().join("drive");
-    let (code, j) = run_json(&[
+    let drive = d.join("drive");
+    let j = ugv![
         "ingest",
-        sim.join("drive.mcap").to_str().unwrap(),
+        sim.join("drive.mcap"),
         "--pipeline",
-        pipeline.to_str().unwrap(),
+        pipeline,
         "--out",
-        drive.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{j}");
+        drive,
+        "--json"
+    ]
+    .ok()
+    .json();
     let streams = j["streams"].as_array().unwrap();
     let role = |r: &str| {
         streams
@@ -146,8 +142,7 @@ fn info_and_ingest_read_simulated_drives_like_recorded_ones() {
         "{}",
         s["region_share"]
     );
-    let g: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(sim.join("regions.geojson")).unwrap()).unwrap();
+    let g = read_json(sim.join("regions.geojson"));
     let classes: Vec<&str> = g["features"]
         .as_array()
         .unwrap()
@@ -184,7 +179,7 @@ fn peer_tools_read_the_simulated_values() {
         .is_ok_and(|s| s.success());
     assert!(ok, "UGVDATA_PYTHON={py:?} lacks rosbags/mcap/mcap-ros1-support/velodyne-decoder (tests/python/requirements.txt)");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_simulated.py");
-    let d = tempdir();
+    let d = Dir::new();
     for (name, args) in [
         (
             "corridor",
@@ -215,18 +210,11 @@ fn peer_tools_read_the_simulated_values() {
             ][..],
         ),
     ] {
-        let sim = d.path().join(name);
+        let sim = d.join(name);
         let mut a: Vec<&str> = args.to_vec();
         a.extend(["--format", "both", "--lidar-pcap", "--truth-seconds", "1.5"]);
         simulate(&sim, &a, "2");
-        let o = Command::new(&py).arg(&script).arg(&sim).output().unwrap();
-        assert!(
-            o.status.success(),
-            "{name}: {}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let r = Cmd::new(&py).arg(&script).arg(&sim).ok().json();
         assert_eq!(r["bag"]["cmd_vel"], 60, "{name}: {r}");
         assert_eq!(r["mcap"]["gt_pose"], 30, "{name}: {r}");
         assert!(
@@ -246,55 +234,44 @@ fn peer_tools_read_the_simulated_values() {
 
 #[test]
 fn bad_options_get_clear_errors() {
-    let d = tempdir();
-    let out = d.path().join("x");
-    let (code, _, err) = run_text(&["simulate", "--out", out.to_str().unwrap(), "--seconds", "0"]);
-    assert_eq!(code, 1);
+    let d = Dir::new();
+    let out = d.join("x");
+    let err = ugv!["simulate", "--out", out, "--seconds", "0"]
+        .code(1)
+        .stderr;
     assert!(err.contains("--seconds 0"), "{err}");
     assert!(!out.exists(), "a failed run left {}", out.display());
-    let (code, _, err) = run_text(&[
-        "simulate",
-        "--out",
-        out.to_str().unwrap(),
-        "--world",
-        "campus",
-        "--route",
-        "moon",
-    ]);
-    assert_eq!(code, 1);
+    let err = ugv!["simulate", "--out", out, "--world", "campus", "--route", "moon"]
+        .code(1)
+        .stderr;
     assert!(err.contains("unknown campus route `moon`"), "{err}");
-    std::fs::create_dir_all(&out).unwrap();
-    let (code, _, err) = run_text(&["simulate", "--out", out.to_str().unwrap(), "--seconds", "1"]);
-    assert_eq!(code, 1);
+    d.mkdir("x");
+    let err = ugv!["simulate", "--out", out, "--seconds", "1"]
+        .code(1)
+        .stderr;
     assert!(
         err.contains("already exists") && err.contains("--force"),
         "{err}"
     );
-    let (code, _, _) = run_text(&[
-        "simulate",
-        "--out",
-        out.to_str().unwrap(),
-        "--world",
-        "mars",
-    ]);
-    assert_eq!(code, 2);
+    ugv!["simulate", "--out", out, "--world", "mars"].code(2);
 }
 
 #[test]
 fn demo_runs_the_pipeline_and_says_where_outputs_are() {
-    let d = tempdir();
-    let out = d.path().join("demo");
-    let (code, j) = run_json(&[
+    let d = Dir::new();
+    let out = d.join("demo");
+    let j = ugv![
         "demo",
         "--out",
-        out.to_str().unwrap(),
+        out,
         "--seed",
         "3",
         "--seconds",
         "3",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{j}");
+        "--json"
+    ]
+    .ok()
+    .json();
     assert_eq!(j["seed"], 3);
     let steps: Vec<(String, String)> = j["steps"]
         .as_array()
@@ -327,10 +304,7 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
     assert!(out.join("lidar/corridor/scans.json").exists());
     assert!(out.join("datasets/corridor/train-000000.tar").exists());
     assert!(out.join("datasets/campus/manifest.json").exists());
-    let rep: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("reports/campus/report.json")).unwrap(),
-    )
-    .unwrap();
+    let rep = read_json(out.join("reports/campus/report.json"));
     let methods: Vec<&str> = rep["drives"][0]["methods"]
         .as_array()
         .unwrap()
@@ -347,28 +321,29 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         .unwrap()
         .ends_with("verify: OK"));
     // A second run replaces the first; a foreign directory is refused.
-    let (code, _) = run_json(&[
+    ugv![
         "demo",
         "--out",
-        out.to_str().unwrap(),
+        out,
         "--seed",
         "4",
         "--seconds",
         "2",
-        "--json",
-    ]);
-    assert_eq!(code, 0);
-    let foreign = d.path().join("mine");
-    std::fs::create_dir_all(&foreign).unwrap();
-    let (code, _, err) = run_text(&["demo", "--out", foreign.to_str().unwrap(), "--seconds", "2"]);
-    assert_eq!(code, 1);
+        "--json"
+    ]
+    .ok()
+    .json();
+    let foreign = d.mkdir("mine");
+    let err = ugv!["demo", "--out", foreign, "--seconds", "2"]
+        .code(1)
+        .stderr;
     assert!(err.contains("not an earlier demo output"), "{err}");
 }
 
 #[test]
 fn raw_frames_on_request() {
-    let d = tempdir();
-    let sim = d.path().join("raw");
+    let d = Dir::new();
+    let sim = d.join("raw");
     simulate(
         &sim,
         &["--seconds", "1", "--raw-images", "5", "--format", "mcap"],
@@ -378,13 +353,9 @@ fn raw_frames_on_request() {
     assert_eq!(s["messages"]["/camera/image_raw"], 5);
     assert_eq!(s["messages"]["/camera/image_raw/compressed"], 30);
     assert!(!sim.join("drive.bag").exists());
-    let (code, info) = run_json(&[
-        "info",
-        sim.join("drive.mcap").to_str().unwrap(),
-        "--json",
-        "--scan",
-    ]);
-    assert_eq!(code, 0);
+    let info = ugv!["info", sim.join("drive.mcap"), "--json", "--scan"]
+        .ok()
+        .json();
     let raw = info["topics"]
         .as_array()
         .unwrap()
@@ -398,8 +369,8 @@ fn raw_frames_on_request() {
 
 #[test]
 fn lidar_stage_recovers_the_simulated_clock_offset_and_scans() {
-    let d = tempdir();
-    let sim = d.path().join("sim");
+    let d = Dir::new();
+    let sim = d.join("sim");
     simulate(
         &sim,
         &["--seconds", "3", "--seed", "21", "--lidar-pcap"],
@@ -411,14 +382,15 @@ fn lidar_stage_recovers_the_simulated_clock_offset_and_scans() {
         offset_s.abs() > 1.0,
         "the corridor LiDAR clock is free-running: {offset_s}"
     );
-    let (code, j) = run_json(&[
+    let j = ugv![
         "lidar",
-        sim.join("velodyne.pcap").to_str().unwrap(),
+        sim.join("velodyne.pcap"),
         "--out",
-        d.path().join("scans").to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{j}");
+        d.join("scans"),
+        "--json"
+    ]
+    .ok()
+    .json();
     // Host − device: the packet is captured ~1.4 ms after its first firing.
     let host_minus_device_ms = j["clock"]["mean_offset_ns"].as_f64().unwrap() * 1e-6;
     let want_ms = -offset_s * 1e3;

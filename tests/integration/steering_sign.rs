@@ -7,10 +7,6 @@ use polars::prelude::*;
 
 use crate::util::*;
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// `pipelines/*.toml` whose `[dataset] labels` include steering.
 fn steering_recipes() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
@@ -59,9 +55,9 @@ fn wrap(a: f64) -> f64 {
 fn every_shipped_recipe_labels_left_turns_negative() {
     let recipes = steering_recipes();
     assert!(!recipes.is_empty(), "the corridor recipe labels steering");
-    let d = tempdir();
-    let sim = d.path().join("sim");
-    let (code, _, err) = run_text(&[
+    let d = Dir::new();
+    let sim = d.join("sim");
+    ugv![
         "simulate",
         "--world",
         "corridor",
@@ -74,35 +70,35 @@ fn every_shipped_recipe_labels_left_turns_negative() {
         "--truth-seconds",
         "0",
         "--out",
-        s(&sim),
-    ]);
-    assert_eq!(code, 0, "{err}");
+        sim
+    ]
+    .ok();
     let track = yaw_track(&sim.join("gt.tum"));
     for recipe in recipes {
         let name = recipe.file_stem().unwrap().to_string_lossy().into_owned();
-        let store = d.path().join(format!("drive-{name}"));
-        let ds = d.path().join(format!("ds-{name}"));
-        let (code, _, err) = run_text(&[
+        let store = d.join(format!("drive-{name}"));
+        let ds = d.join(format!("ds-{name}"));
+        ugv![
             "ingest",
-            s(&sim.join("drive.bag")),
+            sim.join("drive.bag"),
             "--pipeline",
-            s(&recipe),
+            recipe,
             "--out",
-            s(&store),
-        ]);
-        assert_eq!(code, 0, "{name}: {err}");
-        let (code, _, err) = run_text(&[
+            store
+        ]
+        .ok();
+        ugv![
             "build-dataset",
             "--pipeline",
-            s(&recipe),
+            recipe,
             "--drives",
-            s(&store),
+            store,
             "--out",
-            s(&ds),
+            ds,
             "--format",
-            "parquet",
-        ]);
-        assert_eq!(code, 0, "{name}: {err}");
+            "parquet"
+        ]
+        .ok();
         let df = ParquetReader::new(std::fs::File::open(ds.join("index.parquet")).unwrap())
             .finish()
             .unwrap();
