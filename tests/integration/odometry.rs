@@ -577,36 +577,28 @@ fn drive_form_names_what_is_missing() {
     let sensor = |role: &str| {
         format!("[[odometry.sensors]]\nname = \"lidar_odom\"\nrole = \"{role}\"\nfields = [false,false,false,false,false,false,true,false,false,false,false,true,false,false,false]\n")
     };
-    std::fs::write(&bad, sensor("gnss")).unwrap();
-    let e = ugv![
-        "evaluate-odometry",
-        "--pipeline",
-        bad,
-        "--drives",
-        store,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let stderr_with = |role: &str| {
+        std::fs::write(&bad, sensor(role)).unwrap();
+        ugv![
+            "evaluate-odometry",
+            "--pipeline",
+            bad,
+            "--drives",
+            store,
+            "--out",
+            d.join("r")
+        ]
+        .code(1)
+        .stderr
+    };
+    let e = stderr_with("gnss");
     assert!(
         e.contains("no `gnss` stream, which sensor `lidar_odom` reads; the drive has:")
             && e.contains("/wheel/odom"),
         "{e}"
     );
     // A role no drive can have is a config error naming the key and the roles there are.
-    std::fs::write(&bad, sensor("lidar_odom")).unwrap();
-    let e = ugv![
-        "evaluate-odometry",
-        "--pipeline",
-        bad,
-        "--drives",
-        store,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let e = stderr_with("lidar_odom");
     assert!(
         e.contains("unknown variant `lidar_odom`, expected one of `camera`")
             && e.contains("in `sensors.role`"),

@@ -160,23 +160,7 @@ pub(super) fn finish(
         let p = tmp.join(name);
         std::fs::write(&p, bytes).map_err(io_err(&p))?;
     }
-    Ok(BuildOutcome {
-        out: req.out.display().to_string(),
-        up_to_date: false,
-        samples: plan.len() as u64,
-        splits: split_counts,
-        dropped: drops.0,
-        shards: w
-            .shards
-            .iter()
-            .map(|s| ShardSummary {
-                path: s.path.clone(),
-                samples: s.samples,
-                sha256: s.sha256.clone(),
-            })
-            .collect(),
-        inputs_hash: inputs_hash.to_string(),
-    })
+    Ok(outcome(&req.out, &manifest, false))
 }
 
 pub(super) fn drive_entry(c: &DriveCtx, plan: &[Planned], ctxs: &[DriveCtx]) -> DriveEntry {

@@ -187,6 +187,31 @@ pub struct BuildOutcome {
     pub inputs_hash: String,
 }
 
+/// The summary of the dataset a manifest describes.
+fn outcome(out: &Path, m: &DatasetManifest, up_to_date: bool) -> BuildOutcome {
+    BuildOutcome {
+        out: out.display().to_string(),
+        up_to_date,
+        samples: m.samples,
+        splits: m
+            .splits
+            .iter()
+            .map(|(k, v)| (k.clone(), v.samples))
+            .collect(),
+        dropped: m.dropped.clone(),
+        shards: m
+            .shards
+            .iter()
+            .map(|s| ShardSummary {
+                path: s.path.clone(),
+                samples: s.samples,
+                sha256: s.sha256.clone(),
+            })
+            .collect(),
+        inputs_hash: m.inputs_hash.clone(),
+    }
+}
+
 /// One shard in the summary.
 #[derive(Debug, Clone, Serialize)]
 pub struct ShardSummary {
@@ -586,27 +611,7 @@ fn up_to_date(out: &Path, inputs_hash: &str) -> Option<BuildOutcome> {
             return None;
         }
     }
-    Some(BuildOutcome {
-        out: out.display().to_string(),
-        up_to_date: true,
-        samples: m.samples,
-        splits: m
-            .splits
-            .iter()
-            .map(|(k, v)| (k.clone(), v.samples))
-            .collect(),
-        dropped: m.dropped.clone(),
-        shards: m
-            .shards
-            .iter()
-            .map(|s| ShardSummary {
-                path: s.path.clone(),
-                samples: s.samples,
-                sha256: s.sha256.clone(),
-            })
-            .collect(),
-        inputs_hash: inputs_hash.to_string(),
-    })
+    Some(outcome(out, &m, true))
 }
 
 #[cfg(test)]
