@@ -628,6 +628,7 @@ fn export_into(
     };
     let mut damage = Vec::new();
     let mut position: Option<PositionInfo> = None;
+    let mut pcap_port = None;
     if req.raw_payloads {
         let bytes = std::fs::read(&req.input).map_err(io_err(&req.input))?;
         let packets =
@@ -644,6 +645,9 @@ fn export_into(
         let mut reader = ugv_formats::open_with(&req.input, &req.open)?;
         let conns = reader.connections().to_vec();
         let is_pcap = matches!(reader.format(), Format::Pcap | Format::Pcapng);
+        if is_pcap {
+            pcap_port = Some(req.open.pcap.data_port);
+        }
         let candidates: Vec<&ugv_formats::Connection> = conns
             .iter()
             .filter(|c| match &req.topic {
@@ -734,7 +738,9 @@ fn export_into(
         Assembling::Detecting(_) => {
             // Damage that ended the read before any packet is the reason there are none:
             // name it (file, offset, what was expected) rather than hide it.
-            let what = if damage.is_empty() {
+            let what = if let (true, Some(port)) = (damage.is_empty(), pcap_port) {
+                format!("no Velodyne data packets found on UDP port {port} (--data-port sets it)")
+            } else if damage.is_empty() {
                 "no Velodyne data packets found".into()
             } else {
                 format!(

@@ -31,6 +31,41 @@ fn npy_shape(path: &std::path::Path) -> Vec<usize> {
 }
 
 #[test]
+fn regression_lidar_ignored_the_configured_pcap_ports() {
+    // The capture's data packets go to UDP 2368: on another port there are none, and the
+    // message says which port was searched; on the right one, the same packets as the default.
+    let d = Dir::new();
+    let pcap = fixtures().join("pcap/velodyne_vlp16.pcap");
+    let e = ugv!["lidar", pcap, "--out", d.join("a"), "--data-port", "9999"]
+        .code(1)
+        .stderr;
+    assert!(
+        e.contains("no Velodyne data packets found on UDP port 9999 (--data-port sets it)"),
+        "{e}"
+    );
+    let v = ugv![
+        "lidar",
+        pcap,
+        "--out",
+        d.join("b"),
+        "--data-port",
+        "2368",
+        "--json"
+    ]
+    .ok()
+    .json();
+    assert_eq!(v["packets"], 84);
+    // One cut-angle rule for the command and the recipe: [0, 360).
+    let e = ugv!["lidar", pcap, "--out", d.join("c"), "--cut-angle", "360"]
+        .code(1)
+        .stderr;
+    assert!(
+        e.contains("cut_angle_deg = 360: 0 to 360 (exclusive)"),
+        "{e}"
+    );
+}
+
+#[test]
 fn pcap_to_parquet_points_and_range_images() {
     let d = Dir::new();
     let out = d.join("scans");

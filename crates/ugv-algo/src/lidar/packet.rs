@@ -546,6 +546,12 @@ impl PacketDecoder {
     /// Validates `packet` and appends its points to `out`, the first firing at
     /// `packet_time_ns` (the packet's device or host time, ns since epoch). On error nothing is
     /// appended; `index` only labels messages.
+    //
+    // One long function on purpose: it is the innermost loop of every LiDAR stage (~300 k
+    // points per second of drive), measured against velodyne_decoder in docs/performance.md;
+    // validation, the per-model block layout and the per-point arithmetic stay in one body so
+    // the compiler sees the whole loop (calibration lookups hoisted, no calls per point). A
+    // split would have to be re-measured before it lands.
     pub fn decode(
         &self,
         index: u64,
