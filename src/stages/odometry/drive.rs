@@ -307,8 +307,9 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
             files.push(format!("trajectories/{}/{}.tum", d.name, m.method));
         }
         for (stem, plot) in [
-            ("rpe", super::plot::error_over_time(d)),
+            ("rpe", super::plot::error_over_time(d, &rule)),
             ("trajectories", super::plot::top_view(d)),
+            ("rpe-summary", super::plot::rpe_summary(d, &rule)),
         ] {
             let base = format!("plots/{}-{stem}", d.name);
             w(&tmp.join(format!("{base}.svg")), plot.svg().as_bytes())?;
