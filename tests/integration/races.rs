@@ -9,7 +9,10 @@ use crate::util::*;
 
 /// Everything under `dir` except `drive.json` (which names its own path), plus the manifest's
 /// inputs hash.
-fn store_content(dir: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
+/// A drive store's files (bytes) and its manifest.
+type StoreContent = (Vec<(String, Vec<u8>)>, serde_json::Value);
+
+fn store_content(dir: &Path) -> StoreContent {
     let m = read_json(dir.join("drive.json"));
     let files = tree(dir)
         .into_iter()
@@ -33,14 +36,14 @@ fn lost(err: &str) -> bool {
         || err.contains("already exists")
 }
 
-#[test]
-fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
-    let d = Dir::new();
+/// Two fixture bags and the content of each one's drive store, ingested alone (the reference
+/// a raced store must equal).
+fn two_bags_and_their_stores(d: &Dir) -> ([PathBuf; 2], Vec<StoreContent>) {
     let bags = [
         fixtures().join("ros1/test1.bag"),
         fixtures().join("ros1/example.bag"),
     ];
-    let refs: Vec<_> = bags
+    let refs = bags
         .iter()
         .enumerate()
         .map(|(i, b)| {
@@ -49,6 +52,13 @@ fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
             store_content(&out)
         })
         .collect();
+    (bags, refs)
+}
+
+#[test]
+fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
+    let d = Dir::new();
+    let (bags, refs) = two_bags_and_their_stores(&d);
     let arena = d.mkdir("arena");
     let mut wins = [0usize; 2];
     for rep in 0..20 {
@@ -93,19 +103,7 @@ fn two_racing_ingests_exactly_one_wins_and_its_drive_survives_whole() {
 #[test]
 fn racing_force_replaces_never_leave_a_half_store() {
     let d = Dir::new();
-    let bags = [
-        fixtures().join("ros1/test1.bag"),
-        fixtures().join("ros1/example.bag"),
-    ];
-    let refs: Vec<_> = bags
-        .iter()
-        .enumerate()
-        .map(|(i, b)| {
-            let out = d.join(format!("ref{i}"));
-            ugv!["ingest", b, "--out", out].ok();
-            store_content(&out)
-        })
-        .collect();
+    let (bags, refs) = two_bags_and_their_stores(&d);
     let arena = d.mkdir("arena");
     let out = arena.join("drive");
     ugv!["ingest", bags[0], "--out", out].ok();

@@ -83,34 +83,26 @@ fn frame(buf: &[u8], pos: usize) -> std::result::Result<Option<Record<'_>>, Fram
         return Ok(None);
     }
     let avail = |p: usize| buf.len().saturating_sub(p) as u64;
-    let hlen = le_u32(buf, pos).ok_or(Frame::Truncated {
-        what: "record header length",
-        declared: 4,
-        available: avail(pos),
-    })? as usize;
-    let hstart = pos + 4;
-    let hend = hstart
-        .checked_add(hlen)
-        .filter(|&e| e <= buf.len())
-        .ok_or(Frame::Truncated {
-            what: "record header",
-            declared: hlen as u64,
-            available: avail(hstart),
-        })?;
-    let dlen = le_u32(buf, hend).ok_or(Frame::Truncated {
-        what: "record data length",
-        declared: 4,
-        available: avail(hend),
-    })? as usize;
-    let dstart = hend + 4;
-    let dend = dstart
-        .checked_add(dlen)
-        .filter(|&e| e <= buf.len())
-        .ok_or(Frame::Truncated {
-            what: "record data",
-            declared: dlen as u64,
-            available: avail(dstart),
-        })?;
+    // A u32 length at `p` and that many bytes after it: where those bytes start and end.
+    let sized = |p: usize, what_len: &'static str, what: &'static str| {
+        let len = le_u32(buf, p).ok_or(Frame::Truncated {
+            what: what_len,
+            declared: 4,
+            available: avail(p),
+        })? as usize;
+        let start = p + 4;
+        let end = start
+            .checked_add(len)
+            .filter(|&e| e <= buf.len())
+            .ok_or(Frame::Truncated {
+                what,
+                declared: len as u64,
+                available: avail(start),
+            })?;
+        Ok((start, end))
+    };
+    let (hstart, hend) = sized(pos, "record header length", "record header")?;
+    let (dstart, dend) = sized(hend, "record data length", "record data")?;
     Ok(Some(Record {
         header: &buf[hstart..hend],
         data: &buf[dstart..dend],
