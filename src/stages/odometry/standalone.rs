@@ -154,28 +154,39 @@ pub fn metrics(
             got: est.len(),
         });
     }
-    let ids = pair_ids(if pairs_from_reference { reference } else { est }, pairs)?;
-    let r = rpe(reference, est, &ids)?;
-    let (aligned, u) = align(reference, est, how)?;
-    let ape = ape_translation(reference, &aligned)?;
-    Ok((
-        RpeStats {
-            trans_m: Stats::of(&r.trans_m),
-            rot_deg: Stats::of(&r.rot_deg),
+    // RPE and APE do not depend on each other: one core each. Every number is computed as it
+    // would be sequentially, so the report is the same on any thread count.
+    let (rpe_part, ape_part) = rayon::join(
+        || -> Result<_, TrajError> {
+            let ids = pair_ids(if pairs_from_reference { reference } else { est }, pairs)?;
+            let r = rpe(reference, est, &ids)?;
+            let stats = RpeStats {
+                trans_m: Stats::of(&r.trans_m),
+                rot_deg: Stats::of(&r.rot_deg),
+            };
+            Ok((stats, r))
         },
-        ApeStats {
-            trans_m: Stats::of(&ape),
+        || -> Result<_, TrajError> {
+            let (aligned, u) = align(reference, est, how)?;
+            let ape = ape_translation(reference, &aligned)?;
+            Ok((Stats::of(&ape), u.s))
         },
-        r,
-        u.s,
-    ))
+    );
+    let (rpe_stats, r) = rpe_part?;
+    let (ape_stats, scale) = ape_part?;
+    Ok((rpe_stats, ApeStats { trans_m: ape_stats }, r, scale))
 }
 
 /// Runs the standalone comparison.
 pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
     let t0 = std::time::Instant::now();
-    let est_full = read_file(&req.est, req.format, req.allow_duplicates)?;
-    let ref_full = read_file(&req.reference, req.format, req.allow_duplicates)?;
+    // Both files at once: each parse is parallel, but their conversion to poses and the stamp
+    // checks are not. An error in the estimate is reported first, as when read one by one.
+    let (est_full, ref_full) = rayon::join(
+        || read_file(&req.est, req.format, req.allow_duplicates),
+        || read_file(&req.reference, req.format, req.allow_duplicates),
+    );
+    let (est_full, ref_full) = (est_full?, ref_full?);
     let ctx = |e: TrajError| OdometryError::Metric {
         what: format!("{} against {}", req.est.display(), req.reference.display()),
         source: e,

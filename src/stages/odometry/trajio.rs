@@ -40,13 +40,15 @@ pub fn read_file(
                 .iter()
                 .map(|r| [r.q_xyzw[3], r.q_xyzw[0], r.q_xyzw[1], r.q_xyzw[2]])
                 .collect();
+            // Per pose and in order, so the same poses on any thread count.
+            let poses = rows
+                .par_iter()
+                .zip(&quats)
+                .map(|(r, q)| Pose::from_quat_wxyz(r.xyz, *q))
+                .collect();
             Trajectory {
                 stamps: rows.iter().map(|r| r.t).collect(),
-                poses: rows
-                    .iter()
-                    .zip(&quats)
-                    .map(|(r, q)| Pose::from_quat_wxyz(r.xyz, *q))
-                    .collect(),
+                poses,
                 quats_wxyz: Some(quats),
             }
         }

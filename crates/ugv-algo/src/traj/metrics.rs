@@ -266,21 +266,32 @@ impl Stats {
         let rmse = (pairwise_sum(&sq) / n as f64).sqrt();
         let dev: Vec<f64> = e.iter().map(|x| (x - mean) * (x - mean)).collect();
         let std = (pairwise_sum(&dev) / n as f64).sqrt();
-        let mut sorted = e.to_vec();
-        sorted.sort_by(f64::total_cmp);
+        // The order statistics of a sort without the sort (O(n) selection; 3 of them per
+        // report over 1 M errors were 0.15 s): values equal under `total_cmp` are the same
+        // bits, so these are exactly the sorted array's elements.
+        let mut work = e.to_vec();
+        let (lower, &mut mid, _) = work.select_nth_unstable_by(n / 2, f64::total_cmp);
         let median = if n % 2 == 1 {
-            sorted[n / 2]
+            mid
         } else {
-            // numpy's median averages with mean() of the two, i.e. (a + b) / 2.
-            (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0
+            // The largest of the lower half is sorted[n/2 - 1]; numpy's median averages with
+            // mean() of the two, i.e. (a + b) / 2.
+            let below = lower
+                .iter()
+                .copied()
+                .max_by(f64::total_cmp)
+                .expect("n >= 2");
+            (below + mid) / 2.0
         };
+        let min = e.iter().copied().min_by(f64::total_cmp).expect("n >= 1");
+        let max = e.iter().copied().max_by(f64::total_cmp).expect("n >= 1");
         Stats {
             rmse,
             mean,
             median,
             std,
-            min: sorted[0],
-            max: sorted[n - 1],
+            min,
+            max,
             n,
         }
     }
@@ -438,6 +449,29 @@ mod tests {
         )
         .unwrap_err();
         assert!(err.to_string().contains("spans 10.000 s"), "{err}");
+    }
+
+    proptest::proptest! {
+        /// Selection gives exactly the sorted array's median, min and max (duplicates, ±0,
+        /// odd and even counts).
+        #[test]
+        fn order_statistics_equal_a_full_sort(
+            v in proptest::collection::vec(proptest::prop_oneof![
+                -3.0f64..3.0,
+                proptest::strategy::Just(0.0),
+                proptest::strategy::Just(-0.0),
+                proptest::strategy::Just(1.5),
+            ], 1..200)
+        ) {
+            let s = Stats::of(&v);
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            let n = sorted.len();
+            let median = if n % 2 == 1 { sorted[n / 2] } else { (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0 };
+            proptest::prop_assert_eq!(s.median.to_bits(), median.to_bits());
+            proptest::prop_assert_eq!(s.min.to_bits(), sorted[0].to_bits());
+            proptest::prop_assert_eq!(s.max.to_bits(), sorted[n - 1].to_bits());
+        }
     }
 
     #[test]
