@@ -210,7 +210,11 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
                 estimate: est_full.len(),
             }));
         }
-        (ref_full.clone(), est_full.clone(), 0)
+        (
+            std::borrow::Cow::Borrowed(&ref_full),
+            std::borrow::Cow::Borrowed(&est_full),
+            0,
+        )
     };
     let t2 = std::time::Instant::now();
     let (rpe, ape, errs, scale) = metrics(

@@ -2,6 +2,8 @@
 //! (nearest stamp within `max_diff`, walking the shorter trajectory), or by interpolating the
 //! longer one at the shorter one's matched stamps (linear position, slerp orientation).
 
+use std::borrow::Cow;
+
 use super::pose::{slerp_wxyz, Pose};
 use super::{TrajError, Trajectory};
 
@@ -14,13 +16,15 @@ pub enum SyncMethod {
     Interpolate,
 }
 
-/// Two trajectories of equal length whose poses correspond.
+/// Two trajectories of equal length whose poses correspond; borrowed when every pose of both
+/// matched in order (the common case of one stamp clock, where copying 1 M poses twice was a
+/// quarter of the run).
 #[derive(Debug, Clone)]
-pub struct Associated {
+pub struct Associated<'a> {
     /// Reference poses.
-    pub reference: Trajectory,
+    pub reference: Cow<'a, Trajectory>,
     /// Estimated poses.
-    pub estimate: Trajectory,
+    pub estimate: Cow<'a, Trajectory>,
     /// Poses of the sparser trajectory without a partner.
     pub unmatched: usize,
     /// Which trajectory was walked (the one with fewer poses; the estimate on a tie).
@@ -61,14 +65,14 @@ pub fn matching_indices(a: &[f64], b: &[f64], max_diff: f64, offset_b: f64) -> V
 
 /// Associates `estimate` with `reference`; `offset` is added to the estimate's stamps.
 /// Stamps must increase (or not decrease, with `allow_duplicates`).
-pub fn associate(
-    reference: &Trajectory,
-    estimate: &Trajectory,
+pub fn associate<'a>(
+    reference: &'a Trajectory,
+    estimate: &'a Trajectory,
     max_diff: f64,
     offset: f64,
     method: SyncMethod,
     allow_duplicates: bool,
-) -> Result<Associated, TrajError> {
+) -> Result<Associated<'a>, TrajError> {
     if !reference.is_timed() || !estimate.is_timed() {
         return Err(TrajError::Untimed);
     }
@@ -90,6 +94,24 @@ pub fn associate(
             est_end: *estimate.stamps.last().unwrap() + offset,
         });
     }
+    let unmatched = short.len() - pairs.len();
+    let walked = if est_longer { "reference" } else { "estimate" };
+    let identity = method == SyncMethod::Nearest
+        && short.len() == long.len()
+        && pairs.len() == short.len()
+        && pairs
+            .iter()
+            .enumerate()
+            .all(|(k, &(i, j))| i == k && j == k);
+    if identity {
+        // Selecting every pose in order is a copy of each: borrow them instead.
+        return Ok(Associated {
+            reference: Cow::Borrowed(reference),
+            estimate: Cow::Borrowed(estimate),
+            unmatched,
+            walked,
+        });
+    }
     let short_ids: Vec<usize> = pairs.iter().map(|p| p.0).collect();
     let short_sel = short.select(&short_ids);
     let long_sel = match method {
@@ -99,22 +121,16 @@ pub fn associate(
             interpolate(long, &at)?
         }
     };
-    let unmatched = short.len() - pairs.len();
-    let walked = if est_longer { "reference" } else { "estimate" };
-    Ok(if est_longer {
-        Associated {
-            reference: short_sel,
-            estimate: long_sel,
-            unmatched,
-            walked,
-        }
+    let (reference, estimate) = if est_longer {
+        (short_sel, long_sel)
     } else {
-        Associated {
-            reference: long_sel,
-            estimate: short_sel,
-            unmatched,
-            walked,
-        }
+        (long_sel, short_sel)
+    };
+    Ok(Associated {
+        reference: Cow::Owned(reference),
+        estimate: Cow::Owned(estimate),
+        unmatched,
+        walked,
     })
 }
 
@@ -180,6 +196,26 @@ mod tests {
                 .collect(),
             quats_wxyz: None,
         }
+    }
+
+    #[test]
+    fn every_pose_matched_in_order_is_borrowed_not_copied() {
+        let a = line(&[0.0, 1.0, 2.0, 3.0]);
+        let b = line(&[0.001, 1.0, 2.002, 3.0]);
+        let r = associate(&a, &b, 0.01, 0.0, SyncMethod::Nearest, false).unwrap();
+        assert!(matches!(r.reference, Cow::Borrowed(_)) && matches!(r.estimate, Cow::Borrowed(_)));
+        assert_eq!(
+            (r.reference.len(), r.estimate.len(), r.unmatched),
+            (4, 4, 0)
+        );
+        assert_eq!(r.estimate.stamps, b.stamps);
+        // One pose without a partner: the matched ones are selected (copied).
+        let c = line(&[0.0, 1.0, 2.5, 3.0]);
+        let r = associate(&a, &c, 0.01, 0.0, SyncMethod::Nearest, false).unwrap();
+        assert!(matches!(r.estimate, Cow::Owned(_)));
+        assert_eq!(r.estimate.stamps, vec![0.0, 1.0, 3.0]);
+        assert_eq!(r.reference.stamps, vec![0.0, 1.0, 3.0]);
+        assert_eq!(r.unmatched, 1);
     }
 
     #[test]
