@@ -28,7 +28,7 @@ pub fn read_file(
     format: TrajFormat,
     allow_duplicates: bool,
 ) -> Result<Trajectory, OdometryError> {
-    let bytes = std::fs::read(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
+    let bytes = map_or_read(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
     let bad = |e: TrajFileError| OdometryError::File {
         path: path.to_path_buf(),
         detail: e.to_string(),
@@ -75,6 +75,39 @@ pub fn read_file(
             })?;
     }
     Ok(traj)
+}
+
+/// A file's bytes: mapped (no copy into a zeroed buffer: on 2 × 107 MB of TUM text that copy
+/// was ~10 % of the run), or read when it cannot be mapped (empty files, pipes).
+fn map_or_read(path: &Path) -> std::io::Result<Bytes> {
+    let f = std::fs::File::open(path)?;
+    if f.metadata()?.len() > 0 {
+        // SAFETY: the file is opened read-only and only read through the map; a concurrent
+        // writer truncating it could fault, the contract every mmap-based reader has (the
+        // log readers in ugv-formats map their inputs the same way).
+        if let Ok(m) = unsafe { memmap2::Mmap::map(&f) } {
+            return Ok(Bytes::Mapped(m));
+        }
+    }
+    let mut v = Vec::new();
+    std::io::Read::read_to_end(&mut &f, &mut v)?;
+    Ok(Bytes::Read(v))
+}
+
+/// A file's bytes, mapped or read.
+enum Bytes {
+    Mapped(memmap2::Mmap),
+    Read(Vec<u8>),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(m) => m,
+            Bytes::Read(v) => v,
+        }
+    }
 }
 
 fn e_index(e: &ugv_algo::traj::TrajError) -> usize {
@@ -262,4 +295,27 @@ pub fn read_odometry(
         });
     }
     Ok((traj, out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_is_mapped_and_an_empty_one_read_with_the_same_result() {
+        let d = tempfile::tempdir().unwrap();
+        let full = d.path().join("t.tum");
+        std::fs::write(&full, "1.0 1 2 3 0 0 0 1\n2.0 2 2 3 0 0 0 1\n").unwrap();
+        assert!(matches!(map_or_read(&full).unwrap(), Bytes::Mapped(_)));
+        let t = read_file(&full, TrajFormat::Tum, false).unwrap();
+        assert_eq!(t.stamps, vec![1.0, 2.0]);
+        assert_eq!(t.poses[1].t, [2.0, 2.0, 3.0]);
+        let empty = d.path().join("e.tum");
+        std::fs::write(&empty, "").unwrap();
+        assert!(matches!(map_or_read(&empty).unwrap(), Bytes::Read(ref v) if v.is_empty()));
+        let e = read_file(&empty, TrajFormat::Tum, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no poses"), "{e}");
+    }
 }
