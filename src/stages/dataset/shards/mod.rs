@@ -25,8 +25,8 @@ pub trait ShardFormat: Sync {
     fn extension(&self) -> &'static str;
     /// One line for `--help`.
     fn help(&self) -> &'static str;
-    /// Whether its writer reads [`SampleRecord::row`] (the raw-pixel Parquet row, costly to
-    /// fill, so left empty when no format wants it).
+    /// Whether its writer wants the sample's [`ParquetRow`] (raw pixels, costly to fill, so
+    /// left empty when no format wants it); it gets it as `push`'s `row`.
     fn needs_row(&self) -> bool;
     /// Creates the shard file at `path` for samples of `split`.
     fn create(&self, path: &Path, split: &str) -> Result<Box<dyn ShardWriter>, BuildError>;
@@ -34,8 +34,11 @@ pub trait ShardFormat: Sync {
 
 /// The writer of one open shard file.
 pub trait ShardWriter: Send {
-    /// Appends a sample.
-    fn push(&mut self, rec: &SampleRecord) -> Result<(), BuildError>;
+    /// Appends a sample; `row` is the sample's row when this format [`needs_row`], moved in
+    /// (not copied) for the last such format. `rec.row` is empty by then.
+    ///
+    /// [`needs_row`]: ShardFormat::needs_row
+    fn push(&mut self, rec: &SampleRecord, row: Option<ParquetRow>) -> Result<(), BuildError>;
     /// Completes the file; returns its size and sha256.
     fn finish(self: Box<Self>) -> Result<(u64, String), BuildError>;
 }
@@ -115,12 +118,14 @@ impl fmt::Debug for FormatSet {
     }
 }
 
-/// One format serialises as its name and the full set as `both`, as before the set existed:
+/// One format serialises as its name and WebDataset + Parquet as `both`, as before the set existed:
 /// the value is part of a dataset's inputs hash, so existing datasets stay up to date.
 impl Serialize for FormatSet {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let names: Vec<&str> = self.iter().map(|f| f.name()).collect();
-        if *self == Self::all() && FORMATS.len() == 2 {
+        // By name, not as "every format": a format added later must not change the hash of
+        // a dataset built as `both`.
+        if names == ["webdataset", "parquet"] {
             s.serialize_str("both")
         } else if let [one] = names[..] {
             s.serialize_str(one)
@@ -189,7 +194,7 @@ impl SplitShards {
     }
 
     /// Adds a sample, closing the current shard first when it is full.
-    pub fn push(&mut self, rec: SampleRecord) -> Result<(), BuildError> {
+    pub fn push(&mut self, mut rec: SampleRecord) -> Result<(), BuildError> {
         if let Some(o) = &self.open {
             if o.payload >= self.target_bytes
                 || (self.max_samples > 0 && o.samples >= self.max_samples)
@@ -215,8 +220,17 @@ impl SplitShards {
             });
         }
         let o = self.open.as_mut().expect("opened above");
-        for (_, w) in &mut o.writers {
-            w.push(&rec)?;
+        // The row holds the pixels: moved into the last format that wants it, copied only for
+        // any before it.
+        let mut row = Some(std::mem::take(&mut rec.row));
+        let last = o.writers.iter().rposition(|(f, _)| f.needs_row());
+        for (k, (f, w)) in o.writers.iter_mut().enumerate() {
+            let r = match f.needs_row() {
+                false => None,
+                true if Some(k) == last => row.take(),
+                true => row.clone(),
+            };
+            w.push(&rec, r)?;
         }
         o.payload += rec
             .members
@@ -346,5 +360,18 @@ mod tests {
         let paths: Vec<_> = s.done.iter().map(|e| e.path.as_str()).collect();
         assert_eq!(paths, ["val-000000.parquet", "val-000001.parquet"]);
         assert!(!dir.path().join("val-000000.tar").exists());
+        // The rows reached the Parquet writer (moved, not left behind in the record).
+        use polars::prelude::*;
+        let f = std::fs::File::open(dir.path().join("val-000000.parquet")).unwrap();
+        let df = ParquetReader::new(f).finish().unwrap();
+        let keys: Vec<_> = df
+            .column("key")
+            .unwrap()
+            .str()
+            .unwrap()
+            .iter()
+            .map(|k| k.unwrap())
+            .collect();
+        assert_eq!(keys, ["d-000000", "d-000001", "d-000002"]);
     }
 }

@@ -125,8 +125,9 @@ impl ParquetShard {
 }
 
 impl ShardWriter for ParquetShard {
-    fn push(&mut self, rec: &SampleRecord) -> Result<(), BuildError> {
-        self.rows.push(rec.row.clone());
+    fn push(&mut self, _rec: &SampleRecord, row: Option<ParquetRow>) -> Result<(), BuildError> {
+        self.rows
+            .push(row.expect("the roller hands the row to every format that needs it"));
         if self.rows.len() >= PARQUET_GROUP_ROWS {
             self.flush_rows()?;
         }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use ugv_formats::write::tar::TarWriter;
 
-use super::{io, SampleRecord, ShardFormat, ShardWriter};
+use super::{io, ParquetRow, SampleRecord, ShardFormat, ShardWriter};
 use crate::hash::{HashHandle, HashingWriter};
 use crate::stages::dataset::BuildError;
 
@@ -48,7 +48,7 @@ struct TarShard {
 }
 
 impl ShardWriter for TarShard {
-    fn push(&mut self, rec: &SampleRecord) -> Result<(), BuildError> {
+    fn push(&mut self, rec: &SampleRecord, _row: Option<ParquetRow>) -> Result<(), BuildError> {
         for (ext, bytes) in &rec.members {
             self.tar
                 .append(&format!("{}.{ext}", rec.key), bytes)
