@@ -16,7 +16,12 @@ use super::term::{print_json, print_out, progress};
 #[command(after_help = "Examples:\n  \
 ugvdata ingest drive.bag --out drives/d1\n  \
 ugvdata ingest drive.bag velodyne.pcap --pipeline pipelines/corridor-steering.toml --out drives/d1\n  \
-ugvdata ingest rosbag2_dir/ --out drives/d2 --json\n\n\
+ugvdata ingest rosbag2_dir/ --out drives/d2 --json\n  \
+ugvdata ingest drive.bag --out drives/d1-copy --copy-payloads\n\n\
+Payloads stored as is in the inputs (camera frames, LiDAR packets and point clouds in \
+uncompressed bag or MCAP chunks, pcap packets) are referenced, not copied: later stages read \
+them from the inputs, which must stay where they are and unchanged (a moved or changed input \
+is reported when it is read). --copy-payloads makes a store that needs no input. \
 Without --pipeline, roles (camera, lidar, steering, wheel_odom, ...) are guessed from message \
 types and topic names and reported. The store is written to a temporary directory and renamed \
 into place when complete. Exit 3 when damaged input lost data (everything intact is kept).")]
@@ -36,6 +41,10 @@ pub struct IngestArgs {
     /// Replace an earlier drive store at --out (only a drive store, and never one holding an input).
     #[arg(long)]
     force: bool,
+    /// Copy every payload into the store instead of referencing the inputs' bytes (a store
+    /// that stays readable when the inputs move or go).
+    #[arg(long)]
+    copy_payloads: bool,
     /// Print a machine-readable JSON summary.
     #[arg(long)]
     json: bool,
@@ -55,6 +64,7 @@ pub fn run(a: IngestArgs) -> anyhow::Result<i32> {
             config: &config.ingest,
             topics: (!a.topics.is_empty()).then_some(a.topics.as_slice()),
             force: a.force,
+            copy_payloads: a.copy_payloads,
         },
         &bar,
     )
@@ -75,9 +85,11 @@ fn summary_json(dir: &std::path::Path, m: &DriveManifest) -> serde_json::Value {
         "drive": dir.display().to_string(),
         "lossy": m.lossy,
         "inputs_hash": m.inputs_hash,
+        "payloads": m.payloads,
         "sources": m.sources.iter().map(|s| serde_json::json!({
             "path": s.path, "format": s.format, "messages": s.messages,
             "damage": s.damage, "skipped": s.skipped,
+            "referenced": s.files.iter().any(|f| f.location.is_some()),
         })).collect::<Vec<_>>(),
         "streams": m.streams.iter().map(|(name, s)| serde_json::json!({
             "name": name, "topic": s.topic, "type": s.msg_type, "role": s.role,
@@ -107,6 +119,18 @@ fn render(dir: &std::path::Path, m: &DriveManifest) -> String {
     }
     for t in &m.skipped_topics {
         s += &format!("  skipped {} ({}): {}\n", t.topic, t.msg_type, t.reason);
+    }
+    let referenced: Vec<&str> = m
+        .sources
+        .iter()
+        .filter(|src| src.files.iter().any(|f| f.location.is_some()))
+        .map(|src| src.path.as_str())
+        .collect();
+    if !referenced.is_empty() {
+        s += &format!(
+            "  payloads read from the inputs, not copied: {} (keep them in place, or ingest with --copy-payloads)\n",
+            referenced.join(", ")
+        );
     }
     for p in &m.problems {
         s += &format!("  problem: {p}\n");

@@ -250,6 +250,7 @@ impl Demo<'_> {
                     config: &config.ingest,
                     topics: None,
                     force: true,
+                    copy_payloads: false,
                 },
                 &ProgressBar::hidden(),
             )?;

@@ -10,7 +10,11 @@ use crate::config::{Clock, Role};
 use crate::store::kind::Kind;
 
 /// Schema identifier written into every drive manifest.
-pub const DRIVE_SCHEMA: &str = "ugvdata/drive/1";
+pub const DRIVE_SCHEMA: &str = "ugvdata/drive/2";
+
+/// Schemas this version reads: stores of version 1 hold every payload (they have no
+/// `payloads` field and no source locations) and read as they always did.
+pub const READABLE_DRIVE_SCHEMAS: [&str; 2] = ["ugvdata/drive/1", DRIVE_SCHEMA];
 
 /// Top level of `drive.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -26,6 +30,9 @@ pub struct DriveManifest {
     pub config: serde_json::Value,
     /// Input files.
     pub sources: Vec<Source>,
+    /// Whether payloads that lie verbatim in the inputs were referenced or copied.
+    #[serde(default)]
+    pub payloads: Payloads,
     /// Decoded streams by name.
     pub streams: BTreeMap<String, Stream>,
     /// Topics not ingested (role `ignore`), with why.
@@ -34,6 +41,19 @@ pub struct DriveManifest {
     pub lossy: bool,
     /// Human-readable problems (damage, decode errors, disorder, gaps).
     pub problems: Vec<String>,
+}
+
+/// Where a drive store keeps its payloads (docs/drive-store.md, "Payloads").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Payloads {
+    /// Payloads stored verbatim in an input (uncompressed bag and MCAP chunks, pcap
+    /// packets) are references into it; the rest are copied into the store.
+    Referenced,
+    /// Every payload is copied into the store: it needs no input to be read
+    /// (`ingest --copy-payloads`, and every store of schema version 1).
+    #[default]
+    Copied,
 }
 
 /// Program name and version.
@@ -73,6 +93,19 @@ pub struct SourceFile {
     pub size: u64,
     /// Hex sha256.
     pub sha256: String,
+    /// Where the file was at ingest, when blob chunks reference it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub location: Option<FileLocation>,
+}
+
+/// Where a source file that the store references was at ingest: looked for first relative
+/// to the drive store (a project moved as a whole keeps working), then at its absolute path.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct FileLocation {
+    /// The path relative to the drive store directory.
+    pub from_store: String,
+    /// The absolute path.
+    pub absolute: String,
 }
 
 /// Where a file was damaged.

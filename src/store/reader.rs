@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use polars::prelude::*;
 
 use crate::config::Role;
-use crate::store::blob::{BlobError, BlobReader, BlobRef};
-use crate::store::manifest::{DriveManifest, Stream, DRIVE_SCHEMA};
+use crate::store::blob::{BlobError, BlobReader, BlobRef, OpenSource};
+use crate::store::manifest::{DriveManifest, Stream, READABLE_DRIVE_SCHEMAS};
 
 /// Why a drive store could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -102,10 +102,14 @@ impl Drive {
                 path: path.clone(),
                 detail: e.to_string(),
             })?;
-        if manifest.schema != DRIVE_SCHEMA {
+        if !READABLE_DRIVE_SCHEMAS.contains(&manifest.schema.as_str()) {
             return Err(StoreError::Manifest {
                 path,
-                detail: format!("schema `{}`, expected `{DRIVE_SCHEMA}`", manifest.schema),
+                detail: format!(
+                    "schema `{}`, expected one of {}",
+                    manifest.schema,
+                    READABLE_DRIVE_SCHEMAS.join(", ")
+                ),
             });
         }
         let drive = Drive {
@@ -168,9 +172,65 @@ impl Drive {
             path: self.table_path(stream),
             detail: "stream has no blob file".into(),
         })?;
-        let reader = BlobReader::open(&self.dir.join(name));
+        let reader =
+            BlobReader::open_with(&self.dir.join(name), &mut |n| self.open_source(n, name));
         self.still_same()?;
         Ok(reader?)
+    }
+
+    /// Finds and opens drive file `n` (numbered across every source's files), which blob
+    /// file `blob` references: relative to the store first, then at its absolute path, and
+    /// only if its size is still the size ingested.
+    fn open_source(&self, n: u32, blob: &str) -> Result<OpenSource, BlobError> {
+        let manifest = self.dir.join("drive.json");
+        let file = self
+            .manifest
+            .sources
+            .iter()
+            .flat_map(|s| s.files.iter().map(move |f| (s, f)))
+            .nth(n as usize);
+        let Some((source, Some(loc), f)) = file.map(|(s, f)| (s, f.location.as_ref(), f)) else {
+            return Err(BlobError::SourceMissing {
+                what: format!(
+                    "{}: {blob} references source file {n}, which the manifest does not locate (damaged store?); ingest the drive again",
+                    manifest.display()
+                ),
+            });
+        };
+        let tried = [self.dir.join(&loc.from_store), PathBuf::from(&loc.absolute)];
+        for path in &tried {
+            let Ok(meta) = std::fs::metadata(path) else {
+                continue;
+            };
+            if meta.len() != f.size {
+                return Err(BlobError::SourceChanged {
+                    path: path.clone(),
+                    start: 0,
+                    end: meta.len(),
+                    what: format!("{} bytes, {} at ingest", meta.len(), f.size),
+                });
+            }
+            let opened = std::fs::File::open(path).map_err(|source| BlobError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            return Ok(OpenSource {
+                path: path.clone(),
+                file: opened,
+            });
+        }
+        Err(BlobError::SourceMissing {
+            what: format!(
+                "{}: the drive store keeps {blob}'s payloads in its input {} (`{}`, {} bytes, sha256 {}), which is neither at {} nor at {}: put the log back, or ingest the drive again (`ingest --copy-payloads` makes a store that needs no input)",
+                self.dir.display(),
+                f.name,
+                source.path,
+                f.size,
+                f.sha256,
+                tried[0].display(),
+                tried[1].display()
+            ),
+        })
     }
 }
 
@@ -297,6 +357,7 @@ mod tests {
                 config: &IngestConfig::default(),
                 topics: None,
                 force,
+                copy_payloads: false,
             },
             &indicatif::ProgressBar::hidden(),
         )

@@ -27,7 +27,7 @@ fn ros1_streams_hold_the_values_rosbags_decodes() {
     let bag = fixtures().join("ros1/test1.bag");
     let v = ugv!["ingest", bag, "--out", out, "--json"].ok().json();
     let manifest = read_json(out.join("drive.json"));
-    assert_eq!(manifest["schema"], "ugvdata/drive/1");
+    assert_eq!(manifest["schema"], "ugvdata/drive/2");
     assert_eq!(manifest["sources"][0]["files"][0]["size"], 1470835);
     assert_eq!(
         manifest["sources"][0]["files"][0]["sha256"],
@@ -159,10 +159,16 @@ fn pcap_packets_round_trip_through_the_blob_store() {
     let m = read_json(out.join("drive.json"));
     let lidar = &m["streams"]["lidar"];
     assert_eq!(lidar["count"], 84);
+    // Every packet is a reference into the capture: the blob file is its index only.
+    assert_eq!(m["payloads"], "referenced");
+    let blob_size = std::fs::metadata(out.join(lidar["blob"].as_str().unwrap()))
+        .unwrap()
+        .len();
+    assert!(blob_size < 1000, "{blob_size} bytes");
     assert_eq!(lidar["clock"], "log");
     let df = read_table(&out.join(lidar["table"].as_str().unwrap())).unwrap();
-    let mut blobs =
-        ugvdata::store::blob::BlobReader::open(&out.join(lidar["blob"].as_str().unwrap())).unwrap();
+    let drive = ugvdata::store::reader::Drive::open(&out).unwrap();
+    let mut blobs = drive.blobs(&drive.manifest.streams["lidar"]).unwrap();
     // the packets, in capture order, equal the UDP payloads of the capture (Ethernet+IPv4+UDP
     // headers are 42 bytes; a pcap record header 16; the file header 24)
     let raw = std::fs::read(&pcap).unwrap();
@@ -341,8 +347,8 @@ fn nebula_db3_without_definitions_ingests_velodyne_scans() {
     );
     assert_eq!(df.height() as u64, lidar["rows"].as_u64().unwrap());
     // every packet is a VLP-16 (0x22) dual-return (0x39) data packet
-    let mut blobs =
-        ugvdata::store::blob::BlobReader::open(&out.join(lidar["blob"].as_str().unwrap())).unwrap();
+    let drive = ugvdata::store::reader::Drive::open(&out).unwrap();
+    let mut blobs = drive.blobs(&drive.manifest.streams["lidar"]).unwrap();
     for (i, r) in ugvdata::store::table::blob_refs(&df)
         .unwrap()
         .into_iter()

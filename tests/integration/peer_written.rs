@@ -27,6 +27,36 @@ fn num(v: &serde_json::Value) -> f64 {
     }
 }
 
+/// Every payload of every stream reads the same from the two stores (one copied, one
+/// referencing its inputs: in a rosbag2 directory, files after metadata.yaml).
+fn same_payloads(copied: &std::path::Path, referenced: &std::path::Path, c: &str) {
+    use ugvdata::store::reader::Drive;
+    let (a, b) = (
+        Drive::open(copied).unwrap(),
+        Drive::open(referenced).unwrap(),
+    );
+    let mut n = 0;
+    for (name, s) in &a.manifest.streams {
+        if s.blob.is_none() {
+            assert_eq!(
+                s.table_sha256, b.manifest.streams[name].table_sha256,
+                "{c} {name}"
+            );
+            continue;
+        }
+        let cols = ["blob_chunk", "blob_offset", "blob_len"];
+        let refs = a.read_columns(s, &cols).unwrap().blob_refs().unwrap();
+        let sb = &b.manifest.streams[name];
+        let refs_b = b.read_columns(sb, &cols).unwrap().blob_refs().unwrap();
+        let (mut ra, mut rb) = (a.blobs(s).unwrap(), b.blobs(sb).unwrap());
+        for (x, y) in refs.iter().zip(&refs_b) {
+            assert_eq!(ra.get(*x).unwrap(), rb.get(*y).unwrap(), "{c} {name}");
+            n += 1;
+        }
+    }
+    assert!(n > 20, "{c}: {n} payloads");
+}
+
 #[test]
 fn every_container_ingests_to_identical_stores_with_the_peer_values() {
     let d = Dir::new();
@@ -35,7 +65,11 @@ fn every_container_ingests_to_identical_stores_with_the_peer_values() {
     for c in CONTAINERS {
         let out = d.join(format!("drive-{c}"));
         let input = fixtures().join("peer-written").join(c);
-        ugv!["ingest", input, "--out", out].ok();
+        // Copied payloads, so the blob files too are the same whatever held them.
+        ugv!["ingest", &input, "--out", &out, "--copy-payloads"].ok();
+        let referenced = d.join(format!("drive-{c}-referenced"));
+        ugv!["ingest", &input, "--out", &referenced].ok();
+        same_payloads(&out, &referenced, c);
         let data: Vec<(String, Vec<u8>)> = tree(&out)
             .into_iter()
             .filter(|(n, _)| n != "drive.json")

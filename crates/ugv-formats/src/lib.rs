@@ -20,5 +20,5 @@ pub mod write;
 
 pub use detect::{detect, open, open_with, OpenOptions};
 pub use error::{Error, Result};
-pub use reader::{LogReader, Sink};
+pub use reader::{Locator, LogReader, Sink};
 pub use types::*;

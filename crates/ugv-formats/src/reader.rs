@@ -39,6 +39,62 @@ pub trait LogReader {
     fn warnings(&self) -> &[String] {
         &[]
     }
+    /// Where the bytes this reader hands out lie verbatim in its files (see [`Locator`]).
+    /// Empty by default: a reader that copies or decompresses every payload locates none.
+    fn locator(&self) -> Locator {
+        Locator::default()
+    }
+}
+
+/// Maps a message's bytes back to the file they were read from, for callers that keep a
+/// reference (file, offset, length) instead of a copy, as ingest does for bulky payloads.
+///
+/// Readers map their files and hand out slices of the mapping wherever a record is stored
+/// as is (uncompressed bag and MCAP chunks, pcap packets); bytes that were decompressed or
+/// copied lie elsewhere and locate to `None`. The locator holds the mappings' addresses
+/// only, so it answers correctly while the reader that made it is alive; it never reads
+/// memory. Whether a reader copies stored chunks out depends on
+/// [`LogReader::set_prefault`]: with prefaulting off a stored chunk is always read in place,
+/// so what locates is a function of the file alone.
+#[derive(Debug, Clone, Default)]
+pub struct Locator {
+    /// (index into the reader's `paths()`, address of the mapping, its length).
+    maps: Vec<(usize, usize, usize)>,
+}
+
+impl Locator {
+    /// A locator for one mapped file image (`file` indexes the reader's `paths()`).
+    pub fn of(file: usize, image: &[u8]) -> Locator {
+        let mut l = Locator::default();
+        l.add(file, image);
+        l
+    }
+
+    /// Adds a mapped file image.
+    pub(crate) fn add(&mut self, file: usize, image: &[u8]) {
+        if !image.is_empty() {
+            self.maps.push((file, image.as_ptr() as usize, image.len()));
+        }
+    }
+
+    /// Adds another reader's locator with its file indices moved to `file`.
+    pub(crate) fn extend_as(&mut self, file: usize, other: Locator) {
+        self.maps
+            .extend(other.maps.into_iter().map(|(_, a, n)| (file, a, n)));
+    }
+
+    /// The file (index into `paths()`) and byte offset where `bytes` lie, when they are a
+    /// non-empty slice of one of the reader's mapped files.
+    pub fn locate(&self, bytes: &[u8]) -> Option<(usize, u64)> {
+        if bytes.is_empty() {
+            return None;
+        }
+        let at = bytes.as_ptr() as usize;
+        self.maps.iter().find_map(|&(file, base, len)| {
+            let off = at.checked_sub(base)?;
+            (off < len && bytes.len() <= len - off).then_some((file, off as u64))
+        })
+    }
 }
 
 /// A message copied out of its reader: (connection, log time ns, bytes).

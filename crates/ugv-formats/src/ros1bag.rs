@@ -872,6 +872,13 @@ impl LogReader for Ros1Bag {
         self.prefault = on;
     }
 
+    fn locator(&self) -> crate::reader::Locator {
+        match &self.map {
+            Mapped::Map(..) => crate::reader::Locator::of(0, &self.map),
+            _ => crate::reader::Locator::default(),
+        }
+    }
+
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let wanted: Vec<bool> = self
             .connections

@@ -2,6 +2,7 @@
 //! what the write pass measured.
 
 use super::*;
+use crate::store::manifest::SourceFile;
 
 pub(super) fn channel_stats(m: &Moments) -> ChannelStats {
     // Non-finite values (an empty channel's std) are written as null, as JSON has no NaN.
@@ -186,7 +187,15 @@ pub(super) fn drive_entry(c: &DriveCtx, plan: &[Planned], ctxs: &[DriveCtx]) -> 
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned()),
                 format: s.format,
-                files: s.files.clone(),
+                // Where the logs were is the user's business, not the dataset's.
+                files: s
+                    .files
+                    .iter()
+                    .map(|f| SourceFile {
+                        location: None,
+                        ..f.clone()
+                    })
+                    .collect(),
             })
             .collect(),
     }

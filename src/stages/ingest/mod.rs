@@ -5,11 +5,12 @@
 //! counts, rates, gaps) and damage. Output is assembled in a temporary directory and renamed
 //! into place, so a failed ingest leaves nothing that looks finished.
 
+pub mod payloads;
 pub mod roles;
 pub mod rows;
 pub mod stats;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
@@ -81,6 +82,8 @@ pub struct IngestRequest<'a> {
     pub topics: Option<&'a [String]>,
     /// Replace an existing drive directory.
     pub force: bool,
+    /// Copy every payload into the store instead of referencing the inputs' bytes.
+    pub copy_payloads: bool,
 }
 
 /// A finished ingest.
@@ -170,7 +173,7 @@ pub const OUTPUT: OutputKind = OutputKind {
 };
 
 fn is_drive_manifest(v: &serde_json::Value) -> bool {
-    v["schema"] == DRIVE_SCHEMA
+    READABLE_DRIVE_SCHEMAS.iter().any(|s| v["schema"] == *s)
 }
 
 /// Runs an ingest; progress goes to `bar` (pass a hidden bar to stay quiet).
@@ -312,7 +315,9 @@ fn ingest_into(
 ) -> Result<DriveManifest, IngestError> {
     let cfg = req.config;
     // Hash the inputs on the other core while this one parses them.
-    let file_lists: Vec<Vec<PathBuf>> = readers.iter().map(|r| source_files(r.as_ref())).collect();
+    let drive_files =
+        payloads::DriveFiles::new(readers.iter().map(|r| source_files(r.as_ref())).collect());
+    let file_lists = drive_files.lists();
     std::thread::scope(|scope| {
         let hasher = scope.spawn(|| -> Result<Vec<Vec<SourceFile>>, IngestError> {
             file_lists
@@ -329,13 +334,15 @@ fn ingest_into(
                                     .unwrap_or_default(),
                                 size,
                                 sha256,
+                                location: None,
                             })
                         })
                         .collect()
                 })
                 .collect()
         });
-        let (plans, skipped_topics, mut sources, mut problems) = read_all(req, readers, tmp, bar)?;
+        let (plans, skipped_topics, mut sources, mut problems) =
+            read_all(req, readers, &drive_files, tmp, bar)?;
         let files = hasher.join().expect("hash thread")?;
         for (s, f) in sources.iter_mut().zip(files) {
             s.files = f;
@@ -343,13 +350,17 @@ fn ingest_into(
 
         let mut streams = BTreeMap::new();
         let mut lossy = sources.iter().any(|s| !s.damage.is_empty());
+        let mut referenced = BTreeSet::new();
         for p in plans {
-            let (name, stream) = finish_stream(p, cfg, &mut problems)?;
+            let (name, stream, refs) = finish_stream(p, cfg, &mut problems)?;
             if stream.decode_errors > 0 {
                 lossy = true;
             }
             streams.insert(name, stream);
+            referenced.extend(refs);
         }
+        payloads::locate(&mut sources, &drive_files, &referenced, req.out)
+            .map_err(io_err(req.out))?;
         for s in &sources {
             for d in &s.damage {
                 problems.push(format!("{}: at byte {}: {}", d.file, d.offset, d.what));
@@ -373,6 +384,11 @@ fn ingest_into(
             inputs_hash: h.finish(),
             config,
             sources,
+            payloads: if req.copy_payloads {
+                Payloads::Copied
+            } else {
+                Payloads::Referenced
+            },
             streams,
             skipped_topics,
             lossy,
@@ -390,6 +406,7 @@ type ReadAll = (Vec<Plan>, Vec<SkippedTopic>, Vec<Source>, Vec<String>);
 fn read_all(
     req: &IngestRequest<'_>,
     readers: &mut [Box<dyn LogReader>],
+    files: &payloads::DriveFiles,
     tmp: &Path,
     bar: &ProgressBar,
 ) -> Result<ReadAll, IngestError> {
@@ -510,6 +527,11 @@ fn read_all(
         // What the reader resolved on its own (a default it assumed, a conflict it settled)
         // is not damage, but the user should see it.
         problems.extend(r.warnings().iter().map(|w| format!("warning: {w}")));
+        // Bulky payloads stored as is in this input are referenced, not copied.
+        let origin = (!req.copy_payloads).then(|| files.origin(si, r.as_ref()));
+        for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
+            b.set_origin(origin.clone())?;
+        }
         let report = r.read(&filter, &mut |m| {
             bar.inc(1);
             let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
@@ -570,6 +592,9 @@ fn read_all(
         if let Some(e) = failure {
             return Err(e);
         }
+        for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
+            b.set_origin(None)?;
+        }
         // Damage read around without loss: the drive is whole, but say where the file is bad.
         problems.extend(
             report
@@ -598,19 +623,23 @@ fn read_all(
     Ok((plans, skipped, sources, problems))
 }
 
+/// A finished stream: its name, manifest entry and the drive files its blobs reference.
+type Finished = (String, Stream, BTreeSet<u32>);
+
 fn finish_stream(
     p: Plan,
     cfg: &IngestConfig,
     problems: &mut Vec<String>,
-) -> Result<(String, Stream), IngestError> {
+) -> Result<Finished, IngestError> {
     let table_rel = format!("tables/{}.parquet", p.name);
     let (_, table_sha256) = p.table.finish()?;
-    let (blob_rel, blob_sha256) = match p.blob {
+    let (blob_rel, blob_sha256, referenced) = match p.blob {
         Some(b) => {
-            let (_, _, sha) = b.finish()?;
-            (Some(format!("blobs/{}.ublob", p.name)), Some(sha))
+            let done = b.finish()?;
+            let rel = format!("blobs/{}.ublob", p.name);
+            (Some(rel), Some(done.sha256), done.sources)
         }
-        None => (None, None),
+        None => (None, None, BTreeSet::new()),
     };
     let has_header = p.kind.has_header() && p.header.any_nonzero();
     let clock = match cfg.clock.get(&p.role) {
@@ -691,7 +720,7 @@ fn finish_stream(
         table_sha256,
         blob_sha256,
     };
-    Ok((p.name, stream))
+    Ok((p.name, stream, referenced))
 }
 
 /// Every file a reader consists of; for rosbag2 also metadata.yaml.

@@ -348,6 +348,13 @@ impl LogReader for McapFile {
         self.prefault = on;
     }
 
+    fn locator(&self) -> crate::reader::Locator {
+        match &self.buf {
+            Buf::Map(m) => crate::reader::Locator::of(0, m),
+            Buf::Owned(_) => crate::reader::Locator::default(),
+        }
+    }
+
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let want: Vec<bool> = self
             .connections

@@ -201,6 +201,13 @@ impl LogReader for PcapFile {
         Ok(self.summary.clone())
     }
 
+    fn locator(&self) -> crate::reader::Locator {
+        match &self.map {
+            Mapped::Map(..) => crate::reader::Locator::of(0, &self.map),
+            _ => crate::reader::Locator::default(),
+        }
+    }
+
     fn read(&mut self, filter: &Filter, sink: &mut Sink<'_>) -> Result<ReadReport> {
         let want = [
             filter.accepts_topic(DATA_TOPIC),

@@ -339,6 +339,19 @@ impl LogReader for Rosbag2 {
         }
     }
 
+    fn locator(&self) -> crate::reader::Locator {
+        let mut l = crate::reader::Locator::default();
+        // Parts are opened one per storage file, in `paths` order.
+        if self.parts.len() == self.paths.len() {
+            for (i, p) in self.parts.iter().enumerate() {
+                if let Part::Mcap { file, .. } = p {
+                    l.extend_as(i, file.locator());
+                }
+            }
+        }
+        l
+    }
+
     fn paths(&self) -> &[PathBuf] {
         &self.paths
     }
