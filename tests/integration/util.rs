@@ -195,6 +195,28 @@ impl Running {
         let o = self.child.wait_with_output().unwrap();
         Out::new(self.line, o)
     }
+
+    /// Waits for the end (stdout and stderr discarded) and returns the exit code and the
+    /// process's own peak RSS in KiB, measured by the kernel for this child alone.
+    #[cfg(target_os = "linux")]
+    pub fn wait_peak_rss_kib(mut self) -> (i32, u64) {
+        // The pipes are not read here: a chatty child must not block on them.
+        drop(self.child.stdout.take());
+        drop(self.child.stderr.take());
+        let pid = self.child.id() as libc::pid_t;
+        let mut status = 0;
+        // SAFETY: `rusage` is plain integers, valid when zeroed.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: waits for our own child `pid`, writing only into the two locals.
+        let got = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
+        assert_eq!(got, pid, "{}: wait4 failed", self.line);
+        let code = if libc::WIFEXITED(status) {
+            libc::WEXITSTATUS(status)
+        } else {
+            -1
+        };
+        (code, ru.ru_maxrss as u64)
+    }
 }
 
 /// How a run ended: exit code (-1 when killed by a signal), stdout, stderr.

@@ -116,7 +116,16 @@ impl PcapFile {
         map.advise_sequential();
         let mut stats = [TopicStats::default(), TopicStats::default()];
         let mut messages = 0u64;
-        let out = parse(&map, path, &opts, &mut |conn, t, _| {
+        let base = map.as_ptr() as usize;
+        let mut released = 0usize;
+        let out = parse(&map, path, &opts, &mut |conn, t, data| {
+            // This pass touches every page too: without releasing behind it, opening a
+            // capture held all of it resident (567 MB of RSS for a 572 MB pcap).
+            let at = (data.as_ptr() as usize).saturating_sub(base);
+            if at > released + RELEASE_STEP {
+                map.release(released, at);
+                released = at;
+            }
             if let Some(s) = usize::try_from(conn).ok().and_then(|i| stats.get_mut(i)) {
                 // Captures from several interfaces need not be in time order: min/max, not
                 // first/last in file order.
@@ -220,7 +229,7 @@ impl LogReader for PcapFile {
         let mut released = 0usize;
         let out = parse(map, path, &self.opts, &mut |conn, t, data| {
             // Keep RSS flat on long captures: drop pages behind the read position.
-            let at = data.as_ptr() as usize - base;
+            let at = (data.as_ptr() as usize).saturating_sub(base);
             if at > released + RELEASE_STEP {
                 map.release(released, at);
                 released = at;
