@@ -117,9 +117,25 @@ pub fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
+/// Files at least this large are hashed through a mapping.
+const MAP_AT_LEAST: u64 = 1 << 20;
+/// Bytes hashed between two releases of the mapping's pages.
+const MAP_STEP: usize = 8 << 20;
+
 /// (size, hex sha256) of a file, streamed.
+///
+/// Large files are hashed through a read-only mapping, releasing the pages behind: copying
+/// them out with `read` cost as much system time as the hash took (tmpfs, 6.5 GB drive:
+/// 3.3 s of system time besides 4.3 s of SHA-256), and ingest hashes every input byte.
 pub fn sha256_file(path: &Path) -> std::io::Result<(u64, String)> {
     let mut f = std::fs::File::open(path)?;
+    if f.metadata()?.len() >= MAP_AT_LEAST {
+        // SAFETY: the file is opened read-only and only read through the map; a concurrent
+        // writer truncating it could fault, the contract every mmap-based reader here has.
+        if let Ok(m) = unsafe { memmap2::Mmap::map(&f) } {
+            return Ok((m.len() as u64, hex(&sha256_mapped(&m))));
+        }
+    }
     let mut h = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut size = 0u64;
@@ -132,6 +148,24 @@ pub fn sha256_file(path: &Path) -> std::io::Result<(u64, String)> {
         h.update(&buf[..n]);
     }
     Ok((size, hex(&h.finalize())))
+}
+
+/// SHA-256 of a mapped file, dropping each step's pages from the resident set once hashed,
+/// so memory stays flat however large the file is.
+fn sha256_mapped(m: &memmap2::Mmap) -> [u8; 32] {
+    let _ = m.advise(memmap2::Advice::Sequential);
+    let mut h = Sha256::new();
+    let mut at = 0;
+    while at < m.len() {
+        let end = (at + MAP_STEP).min(m.len());
+        h.update(&m[at..end]);
+        // SAFETY: a read-only file mapping: after MADV_DONTNEED a later access faults the
+        // page in again from the file. `at` is a multiple of MAP_STEP, so page aligned.
+        let _ =
+            unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, at, end - at) };
+        at = end;
+    }
+    h.finalize()
 }
 
 #[cfg(test)]
@@ -148,6 +182,15 @@ mod tests {
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
         assert_eq!(super::sha256_hex(b"abc"), h);
+        // A file hashed through the mapping, over several steps and a partial last one.
+        let big: Vec<u8> = (0..(super::MAP_STEP * 2 + 12_345))
+            .map(|i| (i * 7 % 251) as u8)
+            .collect();
+        std::fs::write(&p, &big).unwrap();
+        assert_eq!(
+            super::sha256_file(&p).unwrap(),
+            (big.len() as u64, super::sha256_hex(&big))
+        );
         // FIPS 180-2's two-block message, fed in uneven pieces through the writer.
         use std::io::Write;
         let (mut w, handle) = super::HashingWriter::new(Vec::new());

@@ -8,8 +8,7 @@ use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::Arc;
 
 use super::{
-    read_at, BlobError, BlobRef, Entry, CODEC_RAW, CODEC_SOURCE, CODEC_ZSTD, MAGIC, MAGIC_V2,
-    RAW_RUN,
+    BlobError, BlobRef, Entry, CODEC_RAW, CODEC_SOURCE, CODEC_ZSTD, MAGIC, MAGIC_V2, RAW_RUN,
 };
 
 /// A payload further than this past the end of the current source range starts a new range:
@@ -92,6 +91,38 @@ pub struct BlobWriter {
     worker: Option<std::thread::JoinHandle<Result<(u64, String), BlobError>>>,
 }
 
+/// An input mapped by the worker, and how far its pages have been released.
+struct MappedLog {
+    map: memmap2::Mmap,
+    released: usize,
+}
+
+/// Bytes of an input passed between two releases of its mapped pages (one `madvise` per
+/// range would be one per camera frame; a larger step only holds more pages resident).
+const RELEASE_STEP: usize = 4 << 20;
+
+impl MappedLog {
+    /// Drops the pages before `at` from the resident set (the kernel's fault-around leaves
+    /// pages mapped around every range summed, so all of them, not only the ranges).
+    fn release_before(&mut self, at: usize) {
+        const PAGE: usize = 4096;
+        if at < self.released {
+            // A range before the last release (a log read out of file order): start over.
+            self.released = at / PAGE * PAGE;
+        } else if at >= self.released + RELEASE_STEP {
+            let from = self.released;
+            let to = (at / PAGE * PAGE).min(self.map.len());
+            // SAFETY: a read-only file mapping: after MADV_DONTNEED a later access faults
+            // the page in again from the file; `from` is page aligned, the range inside.
+            let _ = unsafe {
+                self.map
+                    .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, to - from)
+            };
+            self.released = to;
+        }
+    }
+}
+
 /// The worker's state: the output, the index so far and what it needs to fill it.
 struct Worker {
     path: PathBuf,
@@ -102,7 +133,8 @@ struct Worker {
     raw_left: u32,
     compressor: zstd::bulk::Compressor<'static>,
     scratch: Vec<u8>,
-    logs: BTreeMap<u32, std::fs::File>,
+    /// The inputs, mapped, to checksum source ranges without copying them.
+    logs: BTreeMap<u32, MappedLog>,
     hash: crate::hash::HashHandle,
 }
 
@@ -153,9 +185,12 @@ impl Worker {
         Ok(())
     }
 
-    /// Reads a source range back (from the page cache: the log was just read) and records
-    /// its CRC, which a reader checks before using the range.
-    fn source(&mut self, s: Span, buf: &mut Vec<u8>) -> Result<(), BlobError> {
+    /// Records a source range with its CRC, which a reader checks before using the range.
+    /// The CRC is taken through a mapping of the input (its pages are in the page cache:
+    /// the log is being read), whose pages are dropped again once summed; reading the
+    /// ranges back with `pread` copied every referenced byte (2.7 s of system time on a
+    /// 6.5 GB drive).
+    fn source(&mut self, s: Span) -> Result<(), BlobError> {
         let io = |source| BlobError::Io {
             path: s.path.clone(),
             source,
@@ -163,19 +198,32 @@ impl Worker {
         let log = match self.logs.entry(s.file) {
             std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
             std::collections::btree_map::Entry::Vacant(v) => {
-                v.insert(std::fs::File::open(&s.path).map_err(io)?)
+                let f = std::fs::File::open(&s.path).map_err(io)?;
+                // SAFETY: the input is opened read-only and only read through the map; the
+                // log reader maps the same file the same way.
+                let map = unsafe { memmap2::Mmap::map(&f) }.map_err(io)?;
+                let _ = map.advise(memmap2::Advice::Sequential);
+                v.insert(MappedLog { map, released: 0 })
             }
         };
-        let len = (s.end - s.start) as usize;
-        buf.resize(len, 0);
-        read_at(log, buf, s.start).map_err(io)?;
+        let (start, end) = (s.start as usize, s.end as usize);
+        let Some(bytes) = log.map.get(start..end) else {
+            return Err(BlobError::SourceChanged {
+                path: s.path.clone(),
+                start: s.start,
+                end: s.end,
+                what: format!("the file is {} bytes now", log.map.len()),
+            });
+        };
+        let crc = crc32fast::hash(bytes);
+        log.release_before(start);
         let entry = Entry {
             offset: s.start,
             stored: 0,
-            raw: len as u32,
+            raw: (end - start) as u32,
             codec: CODEC_SOURCE,
             file: s.file,
-            crc: crc32fast::hash(buf),
+            crc,
         };
         self.index.insert(s.no, entry);
         Ok(())
@@ -236,7 +284,6 @@ fn run_worker(
         logs: BTreeMap::new(),
         hash,
     };
-    let mut span_buf = Vec::new();
     let mut chunks = 0;
     for (job, handed_out) in jobs {
         chunks = handed_out;
@@ -247,7 +294,7 @@ fn run_worker(
                 // Hand the buffer back for reuse; the writer may already be gone.
                 let _ = spare.try_send(chunk);
             }
-            Job::Source(s) => w.source(s, &mut span_buf)?,
+            Job::Source(s) => w.source(s)?,
         }
     }
     w.finish(chunks)
