@@ -335,9 +335,25 @@ impl BlobReader {
         })?;
         let index = read_index(path, &mut file)?;
         let mut sources = BTreeMap::new();
+        let mut lengths = BTreeMap::new();
         for e in index.iter().filter(|e| e.codec == CODEC_SOURCE) {
             if let std::collections::btree_map::Entry::Vacant(v) = sources.entry(e.file) {
-                v.insert(resolve(e.file)?);
+                let src = v.insert(resolve(e.file)?);
+                let len = src.file.metadata().map_err(|source| BlobError::Io {
+                    path: src.path.clone(),
+                    source,
+                })?;
+                lengths.insert(e.file, len.len());
+            }
+            // Checked before any chunk is loaded: a range past the end of its log (a log cut
+            // short, or a damaged index) must not size a buffer.
+            if e.offset + e.raw as u64 > lengths[&e.file] {
+                return Err(BlobError::SourceChanged {
+                    path: sources[&e.file].path.clone(),
+                    start: e.offset,
+                    end: e.offset + e.raw as u64,
+                    what: format!("the file ends before them, at {} bytes", lengths[&e.file]),
+                });
             }
         }
         Ok(BlobReader {

@@ -292,10 +292,17 @@ fn a_log_changed_after_ingest_is_detected_by_the_range_crc() {
         e.contains("changed.bag") && e.contains("bytes 500000..600000") && e.contains("CRC-32"),
         "{e}"
     );
+    // Cut short: refused when opened, before any range sizes a buffer.
     std::fs::write(&copy, &bytes[..550_000]).unwrap();
-    let mut r = BlobReader::open_with(&p, &mut resolver(copy)).unwrap();
-    let e = r.get(b).err().unwrap().to_string();
-    assert!(e.contains("the file ends before them"), "{e}");
+    let e = BlobReader::open_with(&p, &mut resolver(copy))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("bytes 500000..600000")
+            && e.contains("the file ends before them, at 550000 bytes"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -329,4 +336,59 @@ fn an_empty_payload_gets_a_chunk_that_reads_back_empty() {
     w.finish().unwrap();
     let mut r = BlobReader::open(&p).unwrap();
     assert_eq!(r.get(e).unwrap(), &[] as &[u8]);
+}
+
+#[test]
+fn damaged_index_or_chunks_give_errors_never_panics() {
+    let l = log(256 << 10);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("b.ublob");
+    let mut w = BlobWriter::create(&p, 8 << 10, 1).unwrap();
+    w.set_origin(Some(origin(&l))).unwrap();
+    let mut refs = Vec::new();
+    for i in 0..60usize {
+        refs.push(w.put(&l.map[i * 3000..i * 3000 + 700]).unwrap());
+        refs.push(w.put(&vec![i as u8; 500]).unwrap());
+    }
+    w.finish().unwrap();
+    let clean = std::fs::read(&p).unwrap();
+    let mut x = 0x9e3779b97f4a7c15u64;
+    let mut next = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    for round in 0..400 {
+        let mut bytes = clean.clone();
+        match round % 3 {
+            // flip bytes anywhere, the footer most often
+            0 | 1 => {
+                for _ in 0..1 + next() % 4 {
+                    let n = bytes.len() as u64;
+                    let at = if round % 3 == 0 {
+                        next() % n
+                    } else {
+                        n - 1 - next() % 200.min(n)
+                    };
+                    bytes[at as usize] ^= 1 << (next() % 8);
+                }
+            }
+            // cut short
+            _ => bytes.truncate((next() % bytes.len() as u64) as usize),
+        }
+        let q = dir.path().join("damaged.ublob");
+        std::fs::write(&q, &bytes).unwrap();
+        let mut resolve = |_n: u32| {
+            Ok(OpenSource {
+                file: std::fs::File::open(&l.path).unwrap(),
+                path: l.path.clone(),
+            })
+        };
+        if let Ok(mut r) = BlobReader::open_with(&q, &mut resolve) {
+            for rf in &refs {
+                let _ = r.get(*rf);
+            }
+        }
+    }
 }
