@@ -62,6 +62,35 @@ fn drive_info(dir: &Path, json: bool) -> anyhow::Result<i32> {
     Ok(if m.lossy { exit::DATA_LOSS } else { exit::OK })
 }
 
+/// Where a referenced input is now, as the store finds it (relative to the store first),
+/// or why it is not found.
+fn where_now(
+    dir: &Path,
+    f: &ugvdata::store::manifest::SourceFile,
+    loc: &ugvdata::store::manifest::FileLocation,
+) -> String {
+    for p in [dir.join(&loc.from_store), PathBuf::from(&loc.absolute)] {
+        if let Ok(meta) = std::fs::metadata(&p) {
+            return if meta.len() == f.size {
+                p.display().to_string()
+            } else {
+                format!(
+                    "{} — CHANGED: {} bytes, {} at ingest",
+                    p.display(),
+                    meta.len(),
+                    f.size
+                )
+            };
+        }
+    }
+    format!(
+        "{} — MISSING (not at {} nor {}): put it back or ingest again",
+        f.name,
+        dir.join(&loc.from_store).display(),
+        loc.absolute
+    )
+}
+
 /// The text form of a drive store's manifest.
 fn render_drive(dir: &Path, m: &DriveManifest) -> String {
     let mut s = format!(
@@ -76,6 +105,14 @@ fn render_drive(dir: &Path, m: &DriveManifest) -> String {
             src.format.name(),
             src.messages
         );
+        for f in &src.files {
+            if let Some(loc) = &f.location {
+                s += &format!(
+                    "             payloads read from {}\n",
+                    where_now(dir, f, loc)
+                );
+            }
+        }
     }
     s += "streams:\n";
     for (name, st) in &m.streams {

@@ -542,53 +542,66 @@ fn regression_empty_serialization_format_was_stored_raw() {
 
 /// Opening a pcap scans it for the summary; that pass kept every page it touched resident,
 /// so ingesting a 572 MB capture peaked at 567 MB of RSS (issue #21's bag + pcap bench).
+/// Peak RSS is compared between a small and a large capture, so what does not grow with the
+/// file (the binary's own pages, buffers) cancels out.
 #[cfg(target_os = "linux")]
 #[test]
 fn regression_opening_a_pcap_held_the_whole_capture_resident() {
     use ugv_formats::write::pcap::{Endpoint, PcapWriter};
     let d = Dir::new();
-    let cap = d.join("big.pcap");
-    let mut w = PcapWriter::new(std::io::BufWriter::new(
-        std::fs::File::create(&cap).unwrap(),
-    ))
-    .unwrap();
-    let (src, dst) = (
-        Endpoint {
-            ip: [192, 168, 1, 201],
-            port: 2368,
-        },
-        Endpoint {
-            ip: [255, 255, 255, 255],
-            port: 2368,
-        },
-    );
-    let mut packet = vec![0u8; 1206];
-    for i in 0..140_000u32 {
-        packet[..4].copy_from_slice(&i.to_le_bytes());
-        w.write_udp(
-            1_700_000_000_000_000_000 + i as i64 * 1_327_000,
-            src,
-            dst,
-            &packet,
-        )
-        .unwrap();
-    }
-    w.finish().unwrap();
-    let size = std::fs::metadata(&cap).unwrap().len();
+    let capture = |name: &str, packets: u32| {
+        let cap = d.join(name);
+        let file = std::io::BufWriter::new(std::fs::File::create(&cap).unwrap());
+        let mut w = PcapWriter::new(file).unwrap();
+        let (src, dst) = (
+            Endpoint {
+                ip: [192, 168, 1, 201],
+                port: 2368,
+            },
+            Endpoint {
+                ip: [255, 255, 255, 255],
+                port: 2368,
+            },
+        );
+        let mut packet = vec![0u8; 1206];
+        for i in 0..packets {
+            packet[..4].copy_from_slice(&i.to_le_bytes());
+            w.write_udp(
+                1_700_000_000_000_000_000 + i as i64 * 1_327_000,
+                src,
+                dst,
+                &packet,
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+        cap
+    };
+    let small = capture("small.pcap", 8_000);
+    let big = capture("big.pcap", 140_000);
+    let size = std::fs::metadata(&big).unwrap().len();
     assert!(size > 160 << 20, "{size}");
-    for copy in [false, true] {
-        let out = d.join(format!("drive-{copy}"));
-        let mut c = ugv!["ingest", &cap, "--out", &out];
+    let peak = |cap: &std::path::Path, copy: bool| {
+        let out = d.join(format!(
+            "drive-{}-{copy}",
+            cap.file_stem().unwrap().to_string_lossy()
+        ));
+        let mut c = ugv!["ingest", cap, "--out", &out];
         if copy {
             c = c.arg("--copy-payloads");
         }
         let (code, peak_kib) = c.spawn().wait_peak_rss_kib();
         assert_eq!(code, 0);
+        peak_kib * 1024
+    };
+    for copy in [false, true] {
+        let (a, b) = (peak(&small, copy), peak(&big, copy));
         assert!(
-            peak_kib * 1024 < size / 2,
-            "copy {copy}: peak RSS {} MiB for a {} MiB capture",
-            peak_kib >> 10,
-            size >> 20
+            b.saturating_sub(a) < size / 2,
+            "copy {copy}: peak RSS {} MiB for a {} MiB capture, {} MiB for a small one",
+            b >> 20,
+            size >> 20,
+            a >> 20
         );
     }
 }

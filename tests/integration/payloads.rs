@@ -152,7 +152,16 @@ fn a_project_moved_whole_still_reads_and_a_moved_input_is_reported() {
     std::fs::rename(d.join("proj"), d.join("moved")).unwrap();
     build(&d.join("moved/drives/d1"), &d.join("ds")).ok();
     // The log moved away on its own: neither path has it.
+    let store = d.join("moved/drives/d1");
+    let found = d.join("moved/drives/d1/../../logs/drive.bag");
+    let shown = ugv!["info", &store].ok().stdout;
+    assert!(
+        shown.contains(&format!("payloads read from {}", found.display())),
+        "{shown}"
+    );
     std::fs::rename(d.join("moved/logs/drive.bag"), d.join("elsewhere.bag")).unwrap();
+    let shown = ugv!["info", &store].ok().stdout;
+    assert!(shown.contains("drive.bag — MISSING"), "{shown}");
     let e = build(&d.join("moved/drives/d1"), &d.join("ds2"))
         .code(1)
         .stderr;
