@@ -22,7 +22,7 @@ const SPAN_GAP: u64 = 64 << 10;
 #[derive(Debug, Clone)]
 pub struct Origin {
     locator: Arc<ugv_formats::Locator>,
-    files: Arc<[(u32, PathBuf)]>,
+    files: Arc<[(u32, Arc<Path>)]>,
 }
 
 impl Origin {
@@ -30,12 +30,12 @@ impl Origin {
     pub fn new(locator: ugv_formats::Locator, files: Vec<(u32, PathBuf)>) -> Origin {
         Origin {
             locator: Arc::new(locator),
-            files: files.into(),
+            files: files.into_iter().map(|(n, p)| (n, Arc::from(p))).collect(),
         }
     }
 
     /// The drive file number, path and offset of `bytes`, when they lie in the log.
-    fn locate(&self, bytes: &[u8]) -> Option<(u32, &PathBuf, u64)> {
+    fn locate(&self, bytes: &[u8]) -> Option<(u32, &Arc<Path>, u64)> {
         let (i, off) = self.locator.locate(bytes)?;
         let (file, path) = self.files.get(i)?;
         Some((*file, path, off))
@@ -46,7 +46,7 @@ impl Origin {
 struct Span {
     no: u32,
     file: u32,
-    path: PathBuf,
+    path: Arc<Path>,
     start: u64,
     end: u64,
 }
@@ -192,7 +192,7 @@ impl Worker {
     /// 6.5 GB drive).
     fn source(&mut self, s: Span) -> Result<(), BlobError> {
         let io = |source| BlobError::Io {
-            path: s.path.clone(),
+            path: s.path.to_path_buf(),
             source,
         };
         let log = match self.logs.entry(s.file) {
@@ -209,7 +209,7 @@ impl Worker {
         let (start, end) = (s.start as usize, s.end as usize);
         let Some(bytes) = log.map.get(start..end) else {
             return Err(BlobError::SourceChanged {
-                path: s.path.clone(),
+                path: s.path.to_path_buf(),
                 start: s.start,
                 end: s.end,
                 what: format!("the file is {} bytes now", log.map.len()),
@@ -376,7 +376,7 @@ impl BlobWriter {
     fn put_source(
         &mut self,
         file: u32,
-        path: PathBuf,
+        path: Arc<Path>,
         off: u64,
         len: u32,
     ) -> Result<BlobRef, BlobError> {
