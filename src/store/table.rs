@@ -301,6 +301,17 @@ impl TableWriter {
         &mut self.table
     }
 
+    /// Bytes of rows buffered and not yet written (an estimate from the column lengths).
+    pub fn buffered_bytes(&self) -> usize {
+        self.table.approx_bytes()
+    }
+
+    /// Writes the buffered rows as a row group now (a caller keeping several tables within
+    /// one memory budget).
+    pub fn write_buffered(&mut self) -> Result<(), TableError> {
+        self.flush()
+    }
+
     /// Writes a row group when the buffer is full; call after each pushed row.
     pub fn maybe_flush(&mut self) -> Result<(), TableError> {
         let rows = self.table.len();

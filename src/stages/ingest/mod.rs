@@ -31,6 +31,31 @@ use stats::TimeStats;
 /// Decode errors quoted in full in the manifest per stream (all are counted).
 const QUOTED_DECODE_ERRORS: u64 = 3;
 
+/// Bytes of rows buffered across all of a drive's tables before the fullest is written out.
+/// Each table alone writes a row group at 65,536 rows or ~4 MB, so an hour-long drive held
+/// ~4 MB in each of its busy streams where a 10-minute one had not filled them yet: ingest's
+/// peak RSS was 56 MiB for 10 minutes and 88–164 MiB for an hour.
+const TABLE_BUDGET: usize = 8 << 20;
+/// Messages between two checks of [`TABLE_BUDGET`].
+const BUDGET_EVERY: u64 = 512;
+
+/// Writes out the fullest tables until the buffered rows fit half the budget.
+fn keep_tables_within_budget(plans: &mut [Plan]) -> Result<(), TableError> {
+    let mut total: usize = plans.iter().map(|p| p.table.buffered_bytes()).sum();
+    while total > TABLE_BUDGET {
+        let fullest = plans
+            .iter_mut()
+            .max_by_key(|p| p.table.buffered_bytes())
+            .expect("a budget is exceeded only with tables");
+        total -= fullest.table.buffered_bytes();
+        fullest.table.write_buffered()?;
+        if total <= TABLE_BUDGET / 2 {
+            break;
+        }
+    }
+    Ok(())
+}
+
 /// What can stop an ingest.
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
@@ -510,6 +535,7 @@ fn read_all(
 
     let mut sources = Vec::new();
     let mut problems = Vec::new();
+    let mut seen = 0u64;
     for (si, r) in readers.iter_mut().enumerate() {
         let routes = &route[si];
         let mut failure: Option<IngestError> = None;
@@ -586,6 +612,13 @@ fn read_all(
             if let Err(e) = p.table.maybe_flush() {
                 failure = Some(e.into());
                 return ControlFlow::Break(());
+            }
+            seen += 1;
+            if seen % BUDGET_EVERY == 0 {
+                if let Err(e) = keep_tables_within_budget(&mut plans) {
+                    failure = Some(e.into());
+                    return ControlFlow::Break(());
+                }
             }
             ControlFlow::Continue(())
         })?;
