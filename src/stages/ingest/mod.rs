@@ -428,6 +428,8 @@ fn ingest_into(
 
 type ReadAll = (Vec<Plan>, Vec<SkippedTopic>, Vec<Source>, Vec<String>);
 
+/// Reads every source into the stream plans: first which connection feeds which stream,
+/// then every source's messages in turn.
 fn read_all(
     req: &IngestRequest<'_>,
     readers: &mut [Box<dyn LogReader>],
@@ -435,15 +437,75 @@ fn read_all(
     tmp: &Path,
     bar: &ProgressBar,
 ) -> Result<ReadAll, IngestError> {
+    let StreamPlan {
+        mut plans,
+        skipped,
+        route,
+        total,
+    } = plan_streams(req, readers, tmp)?;
+    bar.set_length(total);
+    let mut sources = Vec::new();
+    let mut problems = Vec::new();
+    let mut seen = 0u64;
+    for (si, r) in readers.iter_mut().enumerate() {
+        let ctx = SourceCtx {
+            req,
+            si,
+            routes: &route[si],
+            files,
+            bar,
+        };
+        let (source, found) = read_source(&ctx, r.as_mut(), &mut plans, &mut seen)?;
+        sources.push(source);
+        problems.extend(found);
+    }
+    Ok((plans, skipped, sources, problems))
+}
+
+/// A drive's streams before any message is read.
+struct StreamPlan {
+    /// One per stream.
+    plans: Vec<Plan>,
+    /// Topics not ingested, with why.
+    skipped: Vec<SkippedTopic>,
+    /// Per source, per connection id: the plan it feeds.
+    route: Vec<Vec<Option<usize>>>,
+    /// Messages of the routed connections (the progress bar's length).
+    total: u64,
+}
+
+/// Why a connection is not ingested, when it is not.
+fn skip_reason(
+    req: &IngestRequest<'_>,
+    conn: &Connection,
+    role: Role,
+    kind: Kind,
+) -> Option<String> {
+    if !req.topics.is_none_or(|t| t.contains(&conn.topic)) {
+        Some("not selected with --topic".to_string())
+    } else if role == Role::Ignore {
+        Some("role `ignore` in the pipeline config".to_string())
+    } else if kind == Kind::Raw && !req.config.keep_unknown {
+        Some("no decoder for this type and keep_unknown = false".into())
+    } else {
+        None
+    }
+}
+
+/// Decides the streams: a role and kind per connection, one stream per topic (a topic split
+/// across several files is one stream when its type and encoding agree), and opens each
+/// stream's table and blob writers in `tmp`.
+fn plan_streams(
+    req: &IngestRequest<'_>,
+    readers: &mut [Box<dyn LogReader>],
+    tmp: &Path,
+) -> Result<StreamPlan, IngestError> {
     let cfg = req.config;
     let mut plans: Vec<Plan> = Vec::new();
     let mut names: BTreeMap<String, usize> = BTreeMap::new();
     let mut skipped = Vec::new();
-    // (source, connection id) → plan index
     let mut route: Vec<Vec<Option<usize>>> = Vec::new();
     let mut total = 0u64;
-    // A topic recorded across several files (split bags) is one stream when its type and
-    // encoding agree.
     let mut by_topic: BTreeMap<(String, String, String), usize> = BTreeMap::new();
     for (si, r) in readers.iter_mut().enumerate() {
         let summary = r.summary()?;
@@ -455,17 +517,7 @@ fn read_all(
                 None => (roles::guess(&ctype, &conn.topic), RoleSource::Guessed),
             };
             let (kind, typed) = kind_of(conn);
-            let wanted = req.topics.is_none_or(|t| t.contains(&conn.topic));
-            let reason = if !wanted {
-                Some("not selected with --topic".to_string())
-            } else if role == Role::Ignore {
-                Some("role `ignore` in the pipeline config".to_string())
-            } else if kind == Kind::Raw && !cfg.keep_unknown {
-                Some("no decoder for this type and keep_unknown = false".into())
-            } else {
-                None
-            };
-            if let Some(reason) = reason {
+            if let Some(reason) = skip_reason(req, conn, role, kind) {
                 skipped.push(SkippedTopic {
                     topic: conn.topic.clone(),
                     msg_type: conn.msg_type.clone(),
@@ -474,6 +526,7 @@ fn read_all(
                 });
                 continue;
             }
+            total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
             let key = (
                 conn.topic.clone(),
                 ctype.clone(),
@@ -481,7 +534,6 @@ fn read_all(
             );
             if let Some(&pi) = by_topic.get(&key) {
                 routes[conn.id as usize] = Some(pi);
-                total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
                 if !plans[pi].sources.contains(&si) {
                     plans[pi].sources.push(si);
                 }
@@ -509,7 +561,6 @@ fn read_all(
                 None
             };
             routes[conn.id as usize] = Some(plans.len());
-            total += summary.topics.get(&conn.id).map_or(0, |t| t.count);
             plans.push(Plan {
                 name,
                 role,
@@ -531,129 +582,157 @@ fn read_all(
         }
         route.push(routes);
     }
-    bar.set_length(total);
+    Ok(StreamPlan {
+        plans,
+        skipped,
+        route,
+        total,
+    })
+}
 
-    let mut sources = Vec::new();
-    let mut problems = Vec::new();
-    let mut seen = 0u64;
-    for (si, r) in readers.iter_mut().enumerate() {
-        let routes = &route[si];
-        let mut failure: Option<IngestError> = None;
-        // Reading only routed topics lets indexed readers skip chunks of the others.
-        let filter = Filter {
-            topics: Some(
-                r.connections()
-                    .iter()
-                    .filter(|c| routes[c.id as usize].is_some())
-                    .map(|c| c.topic.clone())
-                    .collect(),
-            ),
-            ..Filter::default()
-        };
-        // What the reader resolved on its own (a default it assumed, a conflict it settled)
-        // is not damage, but the user should see it.
-        problems.extend(r.warnings().iter().map(|w| format!("warning: {w}")));
-        // Bulky payloads stored as is in this input are referenced, not copied.
-        let origin = (!req.copy_payloads).then(|| files.origin(si, r.as_ref()));
-        for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
-            b.set_origin(origin.clone())?;
-        }
-        let report = r.read(&filter, &mut |m| {
-            bar.inc(1);
-            let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
-                return ControlFlow::Continue(());
-            };
-            let p = &mut plans[pi];
-            p.count += 1;
-            let typed = match p.typed {
-                Some(k) => match decode_typed(k, p.conn.encoding, &m.data) {
-                    Ok(t) => Some(t),
-                    Err(e) => {
-                        p.decode_errors += 1;
-                        if p.decode_errors <= QUOTED_DECODE_ERRORS {
-                            p.quoted_errors
-                                .push(format!("message at log time {} ns: {e}", m.log_time_ns));
-                        }
-                        return ControlFlow::Continue(());
-                    }
-                },
-                None => None,
-            };
-            let scan_index = p.count - 1;
-            let incoming = rows::Incoming {
-                typed: typed.as_ref(),
-                raw: &m.data,
-                log_time_ns: m.log_time_ns,
-                raw_header: p.raw_header.then_some(p.conn.encoding),
-            };
-            match rows::write(
-                p.kind,
-                incoming,
-                scan_index,
-                p.table.table(),
-                p.blob.as_mut(),
-            ) {
-                Ok(w) => {
-                    p.rows += w.rows;
-                    p.log.push(m.log_time_ns as i64);
-                    if let Some(h) = w.header_stamp_ns {
-                        p.header.push(h);
-                    }
-                }
-                Err(rows::RowError::Decode(e)) => {
-                    p.decode_errors += 1;
-                    p.quoted_errors.push(e.to_string());
-                }
-                Err(rows::RowError::Blob(e)) => {
-                    failure = Some(e.into());
-                    return ControlFlow::Break(());
-                }
-            }
-            if let Err(e) = p.table.maybe_flush() {
-                failure = Some(e.into());
-                return ControlFlow::Break(());
-            }
-            seen += 1;
-            if seen % BUDGET_EVERY == 0 {
-                if let Err(e) = keep_tables_within_budget(&mut plans) {
-                    failure = Some(e.into());
-                    return ControlFlow::Break(());
-                }
-            }
-            ControlFlow::Continue(())
-        })?;
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
-            b.set_origin(None)?;
-        }
-        // Damage read around without loss: the drive is whole, but say where the file is bad.
-        problems.extend(
-            report
-                .repaired
+/// What reading one source needs besides its reader and the plans.
+struct SourceCtx<'a> {
+    req: &'a IngestRequest<'a>,
+    /// The source's index.
+    si: usize,
+    /// Its connections' plans.
+    routes: &'a [Option<usize>],
+    files: &'a payloads::DriveFiles,
+    bar: &'a ProgressBar,
+}
+
+/// Streams one source's messages into their plans; returns its manifest entry and what the
+/// user should be told about it (warnings, damage read around).
+fn read_source(
+    ctx: &SourceCtx<'_>,
+    r: &mut dyn LogReader,
+    plans: &mut [Plan],
+    seen: &mut u64,
+) -> Result<(Source, Vec<String>), IngestError> {
+    let routes = ctx.routes;
+    // Reading only routed topics lets indexed readers skip chunks of the others.
+    let filter = Filter {
+        topics: Some(
+            r.connections()
                 .iter()
-                .map(|d| format!("{d} (recovered: no data lost)")),
-        );
-        sources.push(Source {
-            path: req.inputs[si].display().to_string(),
-            format: r.format(),
-            files: Vec::new(),
-            scanned: report.scanned,
-            messages: report.messages,
-            damage: report
-                .damage
-                .iter()
-                .map(|d| DamageNote {
-                    file: d.path.display().to_string(),
-                    offset: d.offset,
-                    what: d.what.clone(),
-                })
+                .filter(|c| routes[c.id as usize].is_some())
+                .map(|c| c.topic.clone())
                 .collect(),
-            skipped: report.skipped.clone(),
-        });
+        ),
+        ..Filter::default()
+    };
+    // What the reader resolved on its own (a default it assumed, a conflict it settled)
+    // is not damage, but the user should see it.
+    let mut problems: Vec<String> = r
+        .warnings()
+        .iter()
+        .map(|w| format!("warning: {w}"))
+        .collect();
+    // Bulky payloads stored as is in this input are referenced, not copied.
+    let origin = (!ctx.req.copy_payloads).then(|| ctx.files.origin(ctx.si, &*r));
+    for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
+        b.set_origin(origin.clone())?;
     }
-    Ok((plans, skipped, sources, problems))
+    let mut failure: Option<IngestError> = None;
+    let report = r.read(&filter, &mut |m| {
+        ctx.bar.inc(1);
+        let Some(pi) = routes.get(m.connection as usize).copied().flatten() else {
+            return ControlFlow::Continue(());
+        };
+        let step = take_message(&mut plans[pi], &m).and_then(|()| {
+            *seen += 1;
+            if *seen % BUDGET_EVERY == 0 {
+                keep_tables_within_budget(plans)?;
+            }
+            Ok(())
+        });
+        match step {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                failure = Some(e);
+                ControlFlow::Break(())
+            }
+        }
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    for b in plans.iter_mut().filter_map(|p| p.blob.as_mut()) {
+        b.set_origin(None)?;
+    }
+    // Damage read around without loss: the drive is whole, but say where the file is bad.
+    problems.extend(
+        report
+            .repaired
+            .iter()
+            .map(|d| format!("{d} (recovered: no data lost)")),
+    );
+    let source = Source {
+        path: ctx.req.inputs[ctx.si].display().to_string(),
+        format: r.format(),
+        files: Vec::new(),
+        scanned: report.scanned,
+        messages: report.messages,
+        damage: report
+            .damage
+            .iter()
+            .map(|d| DamageNote {
+                file: d.path.display().to_string(),
+                offset: d.offset,
+                what: d.what.clone(),
+            })
+            .collect(),
+        skipped: report.skipped.clone(),
+    };
+    Ok((source, problems))
+}
+
+/// Turns one message into rows (and payloads) of its stream. A message that does not decode
+/// is counted and quoted, not an error; a table or blob write that fails is.
+fn take_message(p: &mut Plan, m: &ugv_formats::Message<'_>) -> Result<(), IngestError> {
+    p.count += 1;
+    let typed = match p.typed {
+        Some(k) => match decode_typed(k, p.conn.encoding, &m.data) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                p.decode_errors += 1;
+                if p.decode_errors <= QUOTED_DECODE_ERRORS {
+                    p.quoted_errors
+                        .push(format!("message at log time {} ns: {e}", m.log_time_ns));
+                }
+                return Ok(());
+            }
+        },
+        None => None,
+    };
+    let incoming = rows::Incoming {
+        typed: typed.as_ref(),
+        raw: &m.data,
+        log_time_ns: m.log_time_ns,
+        raw_header: p.raw_header.then_some(p.conn.encoding),
+    };
+    match rows::write(
+        p.kind,
+        incoming,
+        p.count - 1,
+        p.table.table(),
+        p.blob.as_mut(),
+    ) {
+        Ok(w) => {
+            p.rows += w.rows;
+            p.log.push(m.log_time_ns as i64);
+            if let Some(h) = w.header_stamp_ns {
+                p.header.push(h);
+            }
+        }
+        Err(rows::RowError::Decode(e)) => {
+            p.decode_errors += 1;
+            p.quoted_errors.push(e.to_string());
+        }
+        Err(rows::RowError::Blob(e)) => return Err(e.into()),
+    }
+    p.table.maybe_flush()?;
+    Ok(())
 }
 
 /// A finished stream: its name, manifest entry and the drive files its blobs reference.
