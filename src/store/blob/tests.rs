@@ -247,6 +247,12 @@ fn payloads_in_the_log_are_referenced_not_copied_and_read_back_exactly() {
     );
     let bytes = std::fs::read(&p).unwrap();
     assert_eq!(&bytes[bytes.len() - 8..], MAGIC_V2);
+    // The index was spooled beside the file while it was written; nothing is left of that.
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, ["b.ublob"]);
 
     let mut r = BlobReader::open_with(&p, &mut resolver(l.path.clone())).unwrap();
     let codecs: Vec<u32> = r.index().iter().map(|e| e.codec).collect();

@@ -2,13 +2,14 @@
 //! they came from), and a worker thread compresses, checksums and writes the chunks.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::Arc;
 
 use super::{
-    BlobError, BlobRef, Entry, CODEC_RAW, CODEC_SOURCE, CODEC_ZSTD, MAGIC, MAGIC_V2, RAW_RUN,
+    BlobError, BlobRef, Entry, CODEC_RAW, CODEC_SOURCE, CODEC_ZSTD, ENTRY_V1, ENTRY_V2, MAGIC,
+    MAGIC_V2, RAW_RUN,
 };
 
 /// A payload further than this past the end of the current source range starts a new range:
@@ -123,12 +124,98 @@ impl MappedLog {
     }
 }
 
+/// The chunk index while the file is written: entries leave memory for a spool file beside
+/// the blob file as soon as every entry before them is known (chunks are numbered when opened
+/// and written when full, so a few arrive early), and are copied behind the chunks at the
+/// end. Held in a map, an hour-long drive's indexes were 8 MB of ingest's peak RSS (a camera
+/// frame between two point clouds is a chunk of its own: 108,000 an hour).
+struct IndexSpool {
+    path: PathBuf,
+    out: BufWriter<std::fs::File>,
+    /// Entries that arrived before an earlier one.
+    early: BTreeMap<u32, Entry>,
+    /// Entries spooled (all numbers below this).
+    done: u32,
+    /// Whether any entry is a source range (the second layout).
+    sources: bool,
+    /// One encoded entry.
+    buf: Vec<u8>,
+}
+
+impl IndexSpool {
+    fn create(blob: &Path) -> Result<IndexSpool, BlobError> {
+        let mut name = blob.as_os_str().to_owned();
+        name.push(".index-spool");
+        let path = PathBuf::from(name);
+        let file = std::fs::File::create(&path).map_err(|source| BlobError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(IndexSpool {
+            path,
+            out: BufWriter::with_capacity(64 << 10, file),
+            early: BTreeMap::new(),
+            done: 0,
+            sources: false,
+            buf: Vec::with_capacity(ENTRY_V2),
+        })
+    }
+
+    fn io(&self) -> impl Fn(std::io::Error) -> BlobError + '_ {
+        |source| BlobError::Io {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Records chunk `no`'s entry (each number once).
+    fn put(&mut self, no: u32, e: Entry) -> Result<(), BlobError> {
+        self.sources |= e.codec == CODEC_SOURCE;
+        self.early.insert(no, e);
+        while let Some(e) = self.early.remove(&self.done) {
+            self.buf.clear();
+            e.encode(true, &mut self.buf);
+            let r = self.out.write_all(&self.buf);
+            r.map_err(self.io())?;
+            self.done += 1;
+        }
+        Ok(())
+    }
+
+    /// Appends the whole index to `out`, in the first layout when no entry is a source
+    /// range, and removes the spool; returns the entry count and whether it used the second
+    /// layout.
+    fn copy_into(mut self, out: &mut impl Write) -> Result<(u32, bool), BlobError> {
+        if !self.early.is_empty() {
+            return Err(BlobError::Corrupt {
+                path: self.path.clone(),
+                what: format!("chunk {} was handed out and never written", self.done),
+            });
+        }
+        let r = self.out.flush();
+        r.map_err(self.io())?;
+        let spool = std::fs::File::open(&self.path).map_err(self.io())?;
+        let mut entries = std::io::BufReader::with_capacity(64 << 10, spool);
+        let mut e = [0u8; ENTRY_V2];
+        let keep = if self.sources { ENTRY_V2 } else { ENTRY_V1 };
+        for _ in 0..self.done {
+            let r = entries.read_exact(&mut e);
+            r.map_err(self.io())?;
+            // The first layout is the second without its last two words.
+            out.write_all(&e[..keep]).map_err(self.io())?;
+        }
+        drop(entries);
+        let _ = std::fs::remove_file(&self.path);
+        Ok((self.done, self.sources))
+    }
+}
+
 /// The worker's state: the output, the index so far and what it needs to fill it.
 struct Worker {
     path: PathBuf,
     out: BufWriter<crate::hash::HashingWriter<std::fs::File>>,
     pos: u64,
-    index: BTreeMap<u32, Entry>,
+    index: IndexSpool,
     level: i32,
     raw_left: u32,
     compressor: zstd::bulk::Compressor<'static>,
@@ -181,8 +268,7 @@ impl Worker {
             crc: 0,
         };
         self.pos += stored.len() as u64;
-        self.index.insert(no, entry);
-        Ok(())
+        self.index.put(no, entry)
     }
 
     /// Records a source range with its CRC, which a reader checks before using the range.
@@ -225,28 +311,27 @@ impl Worker {
             file: s.file,
             crc,
         };
-        self.index.insert(s.no, entry);
-        Ok(())
+        self.index.put(s.no, entry)
     }
 
     /// Writes the index and the trailer; returns (bytes on disk, sha256).
     fn finish(mut self, chunks: u32) -> Result<(u64, String), BlobError> {
-        if self.index.len() != chunks as usize {
+        let (n, v2) = self.index.copy_into(&mut self.out)?;
+        if n != chunks {
             return Err(BlobError::Corrupt {
                 path: self.path.clone(),
-                what: format!("{} chunks handed out, {} written", chunks, self.index.len()),
+                what: format!("{chunks} chunks handed out, {n} written"),
             });
         }
-        let v2 = self.index.values().any(|e| e.codec == CODEC_SOURCE);
-        let mut footer = Vec::with_capacity(self.index.len() * 28 + 12);
-        for e in self.index.values() {
-            e.encode(v2, &mut footer);
-        }
-        footer.extend_from_slice(&(self.index.len() as u32).to_le_bytes());
+        let mut footer = Vec::with_capacity(12);
+        footer.extend_from_slice(&n.to_le_bytes());
         footer.extend_from_slice(if v2 { MAGIC_V2 } else { MAGIC });
         let r = self.out.write_all(&footer).and_then(|()| self.out.flush());
-        r.map_err(self.io())?;
         let path = self.path;
+        r.map_err(|source| BlobError::Io {
+            path: path.clone(),
+            source,
+        })?;
         let file = self.out.into_inner().map_err(|e| BlobError::Io {
             path,
             source: e.into_error(),
@@ -276,7 +361,7 @@ fn run_worker(
         path: path.clone(),
         out,
         pos: MAGIC.len() as u64,
-        index: BTreeMap::new(),
+        index: IndexSpool::create(&path)?,
         level,
         raw_left: 0,
         compressor,
