@@ -7,6 +7,7 @@ use anyhow::Context;
 use ugvdata::exit;
 use ugvdata::stages::info;
 use ugvdata::store::manifest::DriveManifest;
+use ugvdata::store::reader::{find_input, Found};
 
 use super::term::{print_json, print_out};
 
@@ -69,26 +70,20 @@ fn where_now(
     f: &ugvdata::store::manifest::SourceFile,
     loc: &ugvdata::store::manifest::FileLocation,
 ) -> String {
-    for p in [dir.join(&loc.from_store), PathBuf::from(&loc.absolute)] {
-        if let Ok(meta) = std::fs::metadata(&p) {
-            return if meta.len() == f.size {
-                p.display().to_string()
-            } else {
-                format!(
-                    "{} — CHANGED: {} bytes, {} at ingest",
-                    p.display(),
-                    meta.len(),
-                    f.size
-                )
-            };
-        }
+    match find_input(dir, f, loc) {
+        Found::At(p) => p.display().to_string(),
+        Found::Changed { path, size } => format!(
+            "{} — CHANGED: {size} bytes, {} at ingest",
+            path.display(),
+            f.size
+        ),
+        Found::Missing { tried } => format!(
+            "{} — MISSING (not at {} nor {}): put it back or ingest again",
+            f.name,
+            tried[0].display(),
+            tried[1].display()
+        ),
     }
-    format!(
-        "{} — MISSING (not at {} nor {}): put it back or ingest again",
-        f.name,
-        dir.join(&loc.from_store).display(),
-        loc.absolute
-    )
 }
 
 /// The text form of a drive store's manifest.

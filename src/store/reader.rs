@@ -7,7 +7,9 @@ use polars::prelude::*;
 
 use crate::config::Role;
 use crate::store::blob::{BlobError, BlobReader, BlobRef, OpenSource};
-use crate::store::manifest::{DriveManifest, Stream, READABLE_DRIVE_SCHEMAS};
+use crate::store::manifest::{
+    DriveManifest, FileLocation, SourceFile, Stream, READABLE_DRIVE_SCHEMAS,
+};
 
 /// Why a drive store could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -197,28 +199,24 @@ impl Drive {
                 ),
             });
         };
-        let tried = [self.dir.join(&loc.from_store), PathBuf::from(&loc.absolute)];
-        for path in &tried {
-            let Ok(meta) = std::fs::metadata(path) else {
-                continue;
-            };
-            if meta.len() != f.size {
-                return Err(BlobError::SourceChanged {
+        let tried = match find_input(&self.dir, f, loc) {
+            Found::At(path) => {
+                let opened = std::fs::File::open(&path).map_err(|source| BlobError::Io {
                     path: path.clone(),
-                    start: 0,
-                    end: meta.len(),
-                    what: format!("{} bytes, {} at ingest", meta.len(), f.size),
-                });
+                    source,
+                })?;
+                return Ok(OpenSource { path, file: opened });
             }
-            let opened = std::fs::File::open(path).map_err(|source| BlobError::Io {
-                path: path.clone(),
-                source,
-            })?;
-            return Ok(OpenSource {
-                path: path.clone(),
-                file: opened,
-            });
-        }
+            Found::Changed { path, size } => {
+                return Err(BlobError::SourceChanged {
+                    path,
+                    start: 0,
+                    end: size,
+                    what: format!("{size} bytes, {} at ingest", f.size),
+                })
+            }
+            Found::Missing { tried } => tried,
+        };
         Err(BlobError::SourceMissing {
             what: format!(
                 "{}: the drive store keeps {blob}'s payloads in its input {} (`{}`, {} bytes, sha256 {}), which is neither at {} nor at {}: put the log back, or ingest the drive again (`ingest --copy-payloads` makes a store that needs no input)",
@@ -232,6 +230,44 @@ impl Drive {
             ),
         })
     }
+}
+
+/// Where an input the store references is now.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Found {
+    /// Here, with the size ingest recorded.
+    At(PathBuf),
+    /// Here, but with another size: the log changed.
+    Changed {
+        /// Where it was found.
+        path: PathBuf,
+        /// Its size now.
+        size: u64,
+    },
+    /// At neither place it is looked for (relative to the store, then absolute).
+    Missing {
+        /// The two paths tried, in order.
+        tried: [PathBuf; 2],
+    },
+}
+
+/// Looks for the input `f` of the drive store `dir` where `loc` says: relative to the store
+/// first (a project moved as a whole), then at its absolute path.
+pub fn find_input(dir: &Path, f: &SourceFile, loc: &FileLocation) -> Found {
+    let tried = [dir.join(&loc.from_store), PathBuf::from(&loc.absolute)];
+    for path in &tried {
+        if let Ok(meta) = std::fs::metadata(path) {
+            return if meta.len() == f.size {
+                Found::At(path.clone())
+            } else {
+                Found::Changed {
+                    path: path.clone(),
+                    size: meta.len(),
+                }
+            };
+        }
+    }
+    Found::Missing { tried }
 }
 
 /// A table slice with typed column access whose errors name the file and column.

@@ -61,8 +61,15 @@ fn referenced_and_copied_stores_hold_the_same_tables_and_give_the_same_dataset()
     let (bag, pcap) = simulate(&d.join("logs"));
     // Stores of the same name: a dataset names its drives.
     let (rs, cs) = (d.join("ref/drive"), d.join("copy/drive"));
+    let logs_before = tree(&d.join("logs"));
     let r = ingest(&[&bag, &pcap], &rs, false);
     let c = ingest(&[&bag, &pcap], &cs, true);
+    // A store that points into the logs writes nothing beside them, and leaves nothing of its
+    // own making (index spools) behind.
+    for store in [&rs, &cs] {
+        let names: Vec<String> = tree(store).into_iter().map(|f| f.0).collect();
+        assert!(names.iter().all(|n| !n.contains("spool")), "{names:?}");
+    }
 
     assert_eq!(r["schema"], "ugvdata/drive/2");
     assert_eq!(r["payloads"], "referenced");
@@ -106,6 +113,10 @@ fn referenced_and_copied_stores_hold_the_same_tables_and_give_the_same_dataset()
 
     build(&rs, &d.join("ds-ref")).ok();
     build(&cs, &d.join("ds-copy")).ok();
+    assert!(
+        tree(&d.join("logs")) == logs_before,
+        "the logs were changed"
+    );
     let (a, b) = (tree(&d.join("ds-ref")), tree(&d.join("ds-copy")));
     assert_eq!(
         a.iter().map(|f| &f.0).collect::<Vec<_>>(),

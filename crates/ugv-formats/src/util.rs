@@ -184,6 +184,16 @@ impl Mapped {
         }
     }
 
+    /// For a pass over the image front to back: once `data` (a slice of it) lies more than
+    /// `step` bytes past `*released`, drops the pages before it and moves `*released` there.
+    pub(crate) fn release_behind(&self, data: &[u8], released: &mut usize, step: usize) {
+        let at = (data.as_ptr() as usize).saturating_sub(self.as_ptr() as usize);
+        if at > *released + step {
+            self.release(*released, at);
+            *released = at;
+        }
+    }
+
     /// Drops the pages covering `start..end` from this process's resident set once they have
     /// been consumed, so RSS stays flat however large the file is (the page cache keeps
     /// them). Rounds outwards: a page dropped too early only faults in again.

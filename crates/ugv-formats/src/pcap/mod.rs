@@ -116,16 +116,11 @@ impl PcapFile {
         map.advise_sequential();
         let mut stats = [TopicStats::default(), TopicStats::default()];
         let mut messages = 0u64;
-        let base = map.as_ptr() as usize;
         let mut released = 0usize;
         let out = parse(&map, path, &opts, &mut |conn, t, data| {
             // This pass touches every page too: without releasing behind it, opening a
             // capture held all of it resident (567 MB of RSS for a 572 MB pcap).
-            let at = (data.as_ptr() as usize).saturating_sub(base);
-            if at > released + RELEASE_STEP {
-                map.release(released, at);
-                released = at;
-            }
+            map.release_behind(data, &mut released, RELEASE_STEP);
             if let Some(s) = usize::try_from(conn).ok().and_then(|i| stats.get_mut(i)) {
                 // Captures from several interfaces need not be in time order: min/max, not
                 // first/last in file order.
@@ -225,15 +220,10 @@ impl LogReader for PcapFile {
         let mut messages = 0u64;
         let path = first_path(&self.paths);
         let map = &self.map;
-        let base = map.as_ptr() as usize;
         let mut released = 0usize;
         let out = parse(map, path, &self.opts, &mut |conn, t, data| {
             // Keep RSS flat on long captures: drop pages behind the read position.
-            let at = (data.as_ptr() as usize).saturating_sub(base);
-            if at > released + RELEASE_STEP {
-                map.release(released, at);
-                released = at;
-            }
+            map.release_behind(data, &mut released, RELEASE_STEP);
             let wanted = usize::try_from(conn)
                 .ok()
                 .and_then(|i| want.get(i).copied())
