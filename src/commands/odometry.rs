@@ -20,6 +20,7 @@ use super::term::{print_json, print_out};
 ugvdata evaluate-odometry --est est.tum --ref gt.tum                      # RPE over 10 s, all pairs\n  \
 ugvdata evaluate-odometry --est vo.tum --ref gt.tum --delta 1 --delta-unit frames --align se3 --json\n  \
 ugvdata evaluate-odometry --est 00_est.txt --ref 00_gt.txt --format kitti   # + KITTI segment drift\n  \
+ugvdata evaluate-odometry --est big_est.tum --ref big_gt.tum --stream always # two passes, flat memory\n  \
 ugvdata evaluate-odometry --pipeline pipelines/campus-odometry.toml --drives drives/a@training drives/b@unseen \\\n      --labels sim/a/regions.geojson --out reports/easf\n\n\
 Metrics follow evo's definitions (association by nearest stamp within --t-max-diff, RPE \
 E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j) unaligned, APE after optional Umeyama alignment) and agree \
@@ -70,6 +71,10 @@ pub struct OdoArgs {
     /// Accept repeated stamps (the earlier pose is matched, as evo does) instead of refusing them.
     #[arg(long)]
     allow_duplicate_stamps: bool,
+    /// Standalone TUM form: read each file twice instead of holding both trajectories
+    /// (~100 MB instead of ~580 MB per million poses, same numbers); auto above 512 MiB of text.
+    #[arg(long, value_parser = ["auto", "always", "never"], default_value = "auto")]
+    stream: String,
     /// Pipeline config with an [odometry] section (drive form).
     #[arg(long, requires = "drives")]
     pipeline: Option<PathBuf>,
@@ -159,6 +164,11 @@ fn standalone(
         sync,
         kitti_drift: a.kitti_drift,
         allow_duplicates: a.allow_duplicate_stamps,
+        streaming: match a.stream.as_str() {
+            "always" => Some(true),
+            "never" => Some(false),
+            _ => None,
+        },
     };
     let r = standalone::evaluate(&req)?;
     if a.json {

@@ -590,7 +590,7 @@ fn regression_opening_a_pcap_held_the_whole_capture_resident() {
         if copy {
             c = c.arg("--copy-payloads");
         }
-        let (code, peak_kib) = c.spawn().wait_peak_rss_kib();
+        let (code, peak_kib) = c.spawn().wait_sampled_hwm_kib();
         assert_eq!(code, 0);
         peak_kib * 1024
     };

@@ -7,6 +7,7 @@ mod info;
 mod ingest;
 mod lidar;
 mod odometry;
+mod odometry_stream;
 mod payloads;
 mod peer_written;
 mod python_readers;

@@ -197,25 +197,29 @@ impl Running {
     }
 
     /// Waits for the end (stdout and stderr discarded) and returns the exit code and the
-    /// process's own peak RSS in KiB, measured by the kernel for this child alone.
+    /// largest `VmHWM` of the process's own address space, sampled from `/proc` every few
+    /// milliseconds. Unlike `ru_maxrss`, which a child spawned from this (large, busy) test
+    /// process inherits as a floor, `VmHWM` starts afresh at `exec`; a peak in the last
+    /// milliseconds before exit can be missed, which suits memory held to the end.
     #[cfg(target_os = "linux")]
-    pub fn wait_peak_rss_kib(mut self) -> (i32, u64) {
-        // The pipes are not read here: a chatty child must not block on them.
+    pub fn wait_sampled_hwm_kib(mut self) -> (i32, u64) {
         drop(self.child.stdout.take());
         drop(self.child.stderr.take());
-        let pid = self.child.id() as libc::pid_t;
-        let mut status = 0;
-        // SAFETY: `rusage` is plain integers, valid when zeroed.
-        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-        // SAFETY: waits for our own child `pid`, writing only into the two locals.
-        let got = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
-        assert_eq!(got, pid, "{}: wait4 failed", self.line);
-        let code = if libc::WIFEXITED(status) {
-            libc::WEXITSTATUS(status)
-        } else {
-            -1
-        };
-        (code, ru.ru_maxrss as u64)
+        let status = format!("/proc/{}/status", self.child.id());
+        let mut peak = 0u64;
+        loop {
+            if let Ok(s) = std::fs::read_to_string(&status) {
+                let hwm = s
+                    .lines()
+                    .find_map(|l| l.strip_prefix("VmHWM:"))
+                    .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok());
+                peak = peak.max(hwm.unwrap_or(0));
+            }
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return (st.code().unwrap_or(-1), peak);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(3));
+        }
     }
 }
 

@@ -96,13 +96,12 @@ fn fields<const N: usize>(
             break;
         }
         let start = i;
-        while i < b.len() && !is_sep(b[i]) {
-            i += 1;
-        }
+        let (end, fast) = field_at(b, start);
+        i = end;
         // Separators are ASCII, so the slice boundaries are character boundaries.
         let f = &l[start..i];
         if k < N {
-            out[k] = match f.parse::<f64>() {
+            out[k] = match fast.map_or_else(|| f.parse::<f64>(), Ok) {
                 Ok(v) if v.is_finite() => v,
                 _ => {
                     return Err(TrajFileError::NotANumber {
@@ -124,6 +123,67 @@ fn fields<const N: usize>(
         });
     }
     Ok(out)
+}
+
+/// Exactly `text.parse::<f64>()` for plain decimals (`[+-]digits[.digits]`) whose digits make
+/// an integer of at most 2⁵³ with at most 22 after the point, which is what trajectory files
+/// hold; `None` for anything else, which the caller hands to the general parser.
+///
+/// Why it is exact: the digits are an integer `m` and the point a power of ten `10^k`, both
+/// exactly representable, and one IEEE division rounds `m / 10^k` correctly, as the standard
+/// parser does (Clinger's fast path, without its general-case overhead: float parsing was a
+/// third of evaluating 10 M poses).
+#[cfg(test)]
+fn decimal(text: &[u8]) -> Option<f64> {
+    if text.is_empty() {
+        return None;
+    }
+    match field_at(text, 0) {
+        (end, v) if end == text.len() => v,
+        _ => None,
+    }
+}
+
+/// The end of the field starting at `start` (the next separator or the end of `b`), and its
+/// value when it is a decimal [`decimal`] takes, found in the same pass over its bytes.
+fn field_at(b: &[u8], start: usize) -> (usize, Option<f64>) {
+    const POW10: [f64; 23] = [
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+    ];
+    let mut i = start;
+    let negative = match b.get(i) {
+        Some(b'-') => {
+            i += 1;
+            true
+        }
+        Some(b'+') => {
+            i += 1;
+            false
+        }
+        _ => false,
+    };
+    let mut m: u64 = 0;
+    let (mut count, mut after_point, mut point, mut plain) = (0usize, 0usize, false, true);
+    while i < b.len() {
+        match b[i] {
+            c @ b'0'..=b'9' => {
+                count += 1;
+                // Wrapping: past 19 digits the value is not used.
+                m = m.wrapping_mul(10).wrapping_add(u64::from(c - b'0'));
+                after_point += usize::from(point);
+            }
+            b'.' if !point => point = true,
+            c if is_sep(c) => break,
+            _ => plain = false,
+        }
+        i += 1;
+    }
+    if !plain || count == 0 || count > 19 || after_point >= POW10.len() || m > 1 << 53 {
+        return (i, None);
+    }
+    let v = m as f64 / POW10[after_point];
+    (i, Some(if negative { -v } else { v }))
 }
 
 /// Parses TUM lines from `bytes`, a piece of a file whose first line is line `first_line`
@@ -221,11 +281,57 @@ mod tests {
         );
     }
 
+    #[test]
+    fn the_decimal_fast_path_takes_what_trajectory_files_hold() {
+        for (text, want) in [
+            ("1700000000.000000", 1_700_000_000.0f64),
+            ("-0.000", -0.0),
+            ("0.123456789", 0.123456789),
+            ("+2.5", 2.5),
+            ("7.", 7.0),
+            (".25", 0.25),
+        ] {
+            let got = decimal(text.as_bytes()).unwrap();
+            assert_eq!(got.to_bits(), want.to_bits(), "{text}");
+        }
+        // Left to the general parser: exponents, words, too many digits, a lone point.
+        for text in [
+            "1e5",
+            "inf",
+            "nan",
+            "12345678901234567890",
+            "9007199254740993",
+            ".",
+            "-",
+            "1.2.3",
+        ] {
+            assert_eq!(decimal(text.as_bytes()), None, "{text}");
+        }
+    }
+
     proptest! {
         #[test]
         fn tum_round_trips(rows in proptest::collection::vec(proptest::array::uniform8(-1e6f64..1e6), 1..20)) {
             let rows: Vec<TumRow> = rows.iter().map(|f| TumRow { t: f[0], xyz: [f[1], f[2], f[3]], q_xyzw: [f[4], f[5], f[6], f[7]] }).collect();
             prop_assert_eq!(parse_tum(write_tum(&rows).as_bytes()).unwrap(), rows);
+        }
+
+        /// The fast path is the standard parser, bit for bit, on every decimal it takes.
+        #[test]
+        fn decimals_parse_exactly_as_the_standard_parser(
+            sign in "[+-]?",
+            int in "[0-9]{0,12}",
+            frac in proptest::option::of("[0-9]{0,12}"),
+        ) {
+            let text = match &frac {
+                Some(f) => format!("{sign}{int}.{f}"),
+                None => format!("{sign}{int}"),
+            };
+            match (decimal(text.as_bytes()), text.parse::<f64>()) {
+                (Some(fast), Ok(std)) => prop_assert_eq!(fast.to_bits(), std.to_bits(), "{}", text),
+                (Some(fast), Err(_)) => prop_assert!(false, "{text} gave {fast}, the standard parser an error"),
+                (None, _) => {}
+            }
         }
 
         #[test]

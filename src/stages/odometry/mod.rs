@@ -10,6 +10,7 @@ pub mod plot;
 pub mod quality;
 pub mod report;
 pub mod standalone;
+pub mod streamed;
 pub mod trajio;
 
 use std::path::PathBuf;

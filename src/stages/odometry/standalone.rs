@@ -40,6 +40,9 @@ pub struct Request {
     pub kitti_drift: bool,
     /// Accept repeated stamps (the earlier pose wins), as evo does.
     pub allow_duplicates: bool,
+    /// Two passes over the files instead of holding them (`None`: by size, see
+    /// [`STREAM_ABOVE_BYTES`]); KITTI files and KITTI drift are always held.
+    pub streaming: Option<bool>,
 }
 
 /// Translation and rotation statistics of the RPE.
@@ -177,8 +180,87 @@ pub fn metrics(
     Ok((rpe_stats, ApeStats { trans_m: ape_stats }, r, scale))
 }
 
-/// Runs the standalone comparison.
+/// What either evaluator found, before it is put in a [`Report`].
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// Poses read from the estimate.
+    pub est_poses: usize,
+    /// Poses read from the reference.
+    pub ref_poses: usize,
+    /// Associated pose pairs.
+    pub matched: usize,
+    /// Poses of the sparser trajectory without a partner.
+    pub unmatched: usize,
+    /// Repeated stamps (estimate, reference).
+    pub duplicate_stamps: [usize; 2],
+    /// RPE statistics.
+    pub rpe: RpeStats,
+    /// APE statistics.
+    pub ape: ApeStats,
+    /// RPE pairs evaluated.
+    pub pairs: usize,
+    /// Umeyama scale.
+    pub scale: f64,
+    /// KITTI drift, when computed.
+    pub kitti: Option<KittiJson>,
+    /// Seconds reading, associating, computing metrics.
+    pub read_s: f64,
+    /// See `read_s`.
+    pub associate_s: f64,
+    /// See `read_s`.
+    pub metrics_s: f64,
+}
+
+/// Text bytes of both files above which TUM files are evaluated in two passes instead of in
+/// memory: the in-memory form holds ~580 MB per million poses, the two-pass one ~100 MB, and
+/// takes longer by a second parse of each file.
+pub const STREAM_ABOVE_BYTES: u64 = 512 << 20;
+
+/// Runs the standalone comparison: TUM files above [`STREAM_ABOVE_BYTES`] in two passes
+/// ([`super::streamed`]), others (and KITTI drift, which needs every pose) in memory. Both
+/// give the same report.
 pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
+    let size = |p: &std::path::Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let kitti = req.kitti_drift || req.format == TrajFormat::Kitti;
+    let stream = match req.streaming {
+        Some(on) => on && !kitti,
+        None => !kitti && size(&req.est) + size(&req.reference) > STREAM_ABOVE_BYTES,
+    };
+    let s = if stream {
+        super::streamed::evaluate(req)?
+    } else {
+        in_memory(req)?
+    };
+    Ok(Report {
+        schema: SCHEMA,
+        est: req.est.display().to_string(),
+        reference: req.reference.display().to_string(),
+        est_poses: s.est_poses,
+        ref_poses: s.ref_poses,
+        matched: s.matched,
+        unmatched: s.unmatched,
+        duplicate_stamps: s.duplicate_stamps,
+        delta: DeltaJson {
+            value: req.pairs.delta,
+            unit: req.pairs.unit.name(),
+            all_pairs: req.pairs.all_pairs,
+            pairs: s.pairs,
+        },
+        align: align_name(req.align),
+        align_scale: s.scale,
+        rpe: s.rpe,
+        ape: s.ape,
+        kitti: s.kitti,
+        timing_s: Timing {
+            read: s.read_s,
+            associate: s.associate_s,
+            metrics: s.metrics_s,
+        },
+    })
+}
+
+/// Both trajectories read whole, associated and evaluated in memory.
+fn in_memory(req: &Request) -> Result<Summary, OdometryError> {
     let t0 = std::time::Instant::now();
     // Both files at once: each parse is parallel, but their conversion to poses and the stamp
     // checks are not. An error in the estimate is reported first, as when read one by one.
@@ -234,31 +316,20 @@ pub fn evaluate(req: &Request) -> Result<Report, OdometryError> {
     } else {
         None
     };
-    Ok(Report {
-        schema: SCHEMA,
-        est: req.est.display().to_string(),
-        reference: req.reference.display().to_string(),
+    Ok(Summary {
         est_poses: est_full.len(),
         ref_poses: ref_full.len(),
         matched: est.len(),
         unmatched,
         duplicate_stamps: [est_full.duplicate_stamps(), ref_full.duplicate_stamps()],
-        delta: DeltaJson {
-            value: req.pairs.delta,
-            unit: req.pairs.unit.name(),
-            all_pairs: req.pairs.all_pairs,
-            pairs: errs.pairs.len(),
-        },
-        align: align_name(req.align),
-        align_scale: scale,
         rpe,
         ape,
+        pairs: errs.pairs.len(),
+        scale,
         kitti,
-        timing_s: Timing {
-            read: (t1 - t0).as_secs_f64(),
-            associate: (t2 - t1).as_secs_f64(),
-            metrics: t2.elapsed().as_secs_f64(),
-        },
+        read_s: (t1 - t0).as_secs_f64(),
+        associate_s: (t2 - t1).as_secs_f64(),
+        metrics_s: t2.elapsed().as_secs_f64(),
     })
 }
 

@@ -33,6 +33,7 @@ pub struct Associated<'a> {
 
 /// Indices `(i in a, j in b)` of the nearest `b` stamp (shifted by `offset_b`) within `max_diff`
 /// of each `a` stamp. Ties go to the earlier `b` stamp, as evo's binary search resolves them.
+/// Neither `a` nor `b` may decrease (what [`super::check_stamps`] checks).
 pub fn matching_indices(a: &[f64], b: &[f64], max_diff: f64, offset_b: f64) -> Vec<(usize, usize)> {
     let mut out = Vec::with_capacity(a.len().min(b.len()));
     if b.is_empty() {
@@ -40,12 +41,18 @@ pub fn matching_indices(a: &[f64], b: &[f64], max_diff: f64, offset_b: f64) -> V
     }
     let bs = |k: usize| b[k] + offset_b;
     let (first, last) = (bs(0), bs(b.len() - 1));
+    // `a` does not decrease, so the search index only moves forward: a cursor instead of a
+    // binary search per stamp (the same index: both are the count of `b` stamps ≤ s).
+    let mut cursor = 0usize;
     for (i, &s) in a.iter().enumerate() {
         if s < first - max_diff || s > last + max_diff {
             continue;
         }
         // First index whose stamp is > s (searchsorted side="right"), clamped.
-        let mut j = b.partition_point(|&x| x + offset_b <= s);
+        while cursor < b.len() && b[cursor] + offset_b <= s {
+            cursor += 1;
+        }
+        let mut j = cursor;
         if j >= b.len() {
             j = b.len() - 1;
         }
@@ -63,35 +70,112 @@ pub fn matching_indices(a: &[f64], b: &[f64], max_diff: f64, offset_b: f64) -> V
     out
 }
 
-/// Associates `estimate` with `reference`; `offset` is added to the estimate's stamps.
-/// Stamps must increase (or not decrease, with `allow_duplicates`).
-pub fn associate<'a>(
-    reference: &'a Trajectory,
-    estimate: &'a Trajectory,
+/// How the longer trajectory's matched poses are obtained.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LongPick {
+    /// The poses at these indices.
+    Nearest(Vec<usize>),
+    /// Poses interpolated at stamps `at`: between poses `idx - 1` and `idx` with weight `f`
+    /// (see [`interp_weight`]).
+    Interpolate {
+        /// The stamps, in the longer trajectory's clock.
+        at: Vec<f64>,
+        /// `(idx, f)` per stamp.
+        weights: Vec<(usize, f64)>,
+    },
+}
+
+/// Which poses of two trajectories correspond, decided from their stamps alone (so that a
+/// caller holding only stamps, or streaming the poses, pairs them exactly as [`associate`]).
+#[derive(Debug, Clone)]
+pub struct Matching {
+    /// The estimate has more poses than the reference (the reference is walked).
+    pub est_longer: bool,
+    /// Every pose of both matched in order: nothing to select.
+    pub identity: bool,
+    /// Matched indices into the shorter trajectory (empty when `identity`).
+    pub short_ids: Vec<usize>,
+    /// The longer trajectory's partners (empty when `identity`).
+    pub long: LongPick,
+    /// Poses of the sparser trajectory without a partner.
+    pub unmatched: usize,
+    /// Which trajectory was walked.
+    pub walked: &'static str,
+}
+
+/// Which poses of one trajectory make up its matched sequence.
+#[derive(Debug, Clone, Copy)]
+pub enum Pick<'a> {
+    /// All of them, in order.
+    All,
+    /// The poses at these indices.
+    Ids(&'a [usize]),
+    /// Interpolated: `(idx, f)` per matched pose, at stamps `at`.
+    Interpolate {
+        /// The stamps.
+        at: &'a [f64],
+        /// `(idx, f)` per stamp.
+        weights: &'a [(usize, f64)],
+    },
+}
+
+impl Matching {
+    /// Number of matched poses, given the shorter trajectory's length.
+    pub fn len(&self, short_len: usize) -> usize {
+        if self.identity {
+            short_len
+        } else {
+            self.short_ids.len()
+        }
+    }
+
+    /// What to take from (the reference, the estimate).
+    pub fn picks(&self) -> (Pick<'_>, Pick<'_>) {
+        if self.identity {
+            return (Pick::All, Pick::All);
+        }
+        let short = Pick::Ids(&self.short_ids);
+        let long = match &self.long {
+            LongPick::Nearest(ids) => Pick::Ids(ids),
+            LongPick::Interpolate { at, weights } => Pick::Interpolate { at, weights },
+        };
+        if self.est_longer {
+            (short, long)
+        } else {
+            (long, short)
+        }
+    }
+}
+
+/// Decides the association of `estimate` stamps with `reference` stamps as [`associate`]
+/// does; `offset` is added to the estimate's stamps.
+pub fn matching(
+    reference: &[f64],
+    estimate: &[f64],
     max_diff: f64,
     offset: f64,
     method: SyncMethod,
     allow_duplicates: bool,
-) -> Result<Associated<'a>, TrajError> {
-    if !reference.is_timed() || !estimate.is_timed() {
+) -> Result<Matching, TrajError> {
+    if reference.is_empty() || estimate.is_empty() {
         return Err(TrajError::Untimed);
     }
-    reference.check_stamps(allow_duplicates)?;
-    estimate.check_stamps(allow_duplicates)?;
+    super::check_stamps(reference, allow_duplicates)?;
+    super::check_stamps(estimate, allow_duplicates)?;
     let est_longer = estimate.len() > reference.len();
     let (short, long, off) = if est_longer {
         (reference, estimate, offset)
     } else {
         (estimate, reference, -offset)
     };
-    let pairs = matching_indices(&short.stamps, &long.stamps, max_diff, off);
+    let pairs = matching_indices(short, long, max_diff, off);
     if pairs.is_empty() {
         return Err(TrajError::NoOverlap {
             max_diff,
-            ref_start: reference.stamps[0],
-            ref_end: *reference.stamps.last().unwrap(),
-            est_start: estimate.stamps[0] + offset,
-            est_end: *estimate.stamps.last().unwrap() + offset,
+            ref_start: reference[0],
+            ref_end: *reference.last().unwrap(),
+            est_start: estimate[0] + offset,
+            est_end: *estimate.last().unwrap() + offset,
         });
     }
     let unmatched = short.len() - pairs.len();
@@ -104,24 +188,79 @@ pub fn associate<'a>(
             .enumerate()
             .all(|(k, &(i, j))| i == k && j == k);
     if identity {
-        // Selecting every pose in order is a copy of each: borrow them instead.
-        return Ok(Associated {
-            reference: Cow::Borrowed(reference),
-            estimate: Cow::Borrowed(estimate),
+        return Ok(Matching {
+            est_longer,
+            identity,
+            short_ids: Vec::new(),
+            long: LongPick::Nearest(Vec::new()),
             unmatched,
             walked,
         });
     }
     let short_ids: Vec<usize> = pairs.iter().map(|p| p.0).collect();
-    let short_sel = short.select(&short_ids);
-    let long_sel = match method {
-        SyncMethod::Nearest => long.select(&pairs.iter().map(|p| p.1).collect::<Vec<_>>()),
+    let long = match method {
+        SyncMethod::Nearest => LongPick::Nearest(pairs.iter().map(|p| p.1).collect()),
         SyncMethod::Interpolate => {
-            let at: Vec<f64> = short_sel.stamps.iter().map(|s| s - off).collect();
-            interpolate(long, &at)?
+            if long.len() < 2 {
+                return Err(TrajError::TooFew {
+                    what: "interpolation",
+                    needed: 2,
+                    got: long.len(),
+                });
+            }
+            let at: Vec<f64> = short_ids.iter().map(|&i| short[i] - off).collect();
+            let weights = at.iter().map(|&s| interp_weight(long, s)).collect();
+            LongPick::Interpolate { at, weights }
         }
     };
-    let (reference, estimate) = if est_longer {
+    Ok(Matching {
+        est_longer,
+        identity,
+        short_ids,
+        long,
+        unmatched,
+        walked,
+    })
+}
+
+/// Associates `estimate` with `reference`; `offset` is added to the estimate's stamps.
+/// Stamps must increase (or not decrease, with `allow_duplicates`).
+pub fn associate<'a>(
+    reference: &'a Trajectory,
+    estimate: &'a Trajectory,
+    max_diff: f64,
+    offset: f64,
+    method: SyncMethod,
+    allow_duplicates: bool,
+) -> Result<Associated<'a>, TrajError> {
+    let m = matching(
+        &reference.stamps,
+        &estimate.stamps,
+        max_diff,
+        offset,
+        method,
+        allow_duplicates,
+    )?;
+    if m.identity {
+        // Selecting every pose in order is a copy of each: borrow them instead.
+        return Ok(Associated {
+            reference: Cow::Borrowed(reference),
+            estimate: Cow::Borrowed(estimate),
+            unmatched: m.unmatched,
+            walked: m.walked,
+        });
+    }
+    let (short, long) = if m.est_longer {
+        (reference, estimate)
+    } else {
+        (estimate, reference)
+    };
+    let short_sel = short.select(&m.short_ids);
+    let long_sel = match &m.long {
+        LongPick::Nearest(ids) => long.select(ids),
+        LongPick::Interpolate { at, weights } => interpolate_with(long, at, weights),
+    };
+    let (reference, estimate) = if m.est_longer {
         (short_sel, long_sel)
     } else {
         (long_sel, short_sel)
@@ -129,9 +268,33 @@ pub fn associate<'a>(
     Ok(Associated {
         reference: Cow::Owned(reference),
         estimate: Cow::Owned(estimate),
-        unmatched,
-        walked,
+        unmatched: m.unmatched,
+        walked: m.walked,
     })
+}
+
+/// Where stamp `s` falls in `stamps` (at least two): the pose `idx` after it and the weight
+/// `f` of that pose against `idx - 1`, clamped to the ends.
+pub fn interp_weight(stamps: &[f64], s: f64) -> (usize, f64) {
+    let n = stamps.len();
+    let idx = stamps.partition_point(|&x| x < s).clamp(1, n - 1);
+    let (t0, t1) = (stamps[idx - 1], stamps[idx]);
+    let dt = t1 - t0;
+    let f = if dt > 0.0 {
+        ((s - t0) / dt).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (idx, f)
+}
+
+/// The position a fraction `f` of the way from `a` to `b`.
+pub fn lerp3(a: &[f64; 3], b: &[f64; 3], f: f64) -> [f64; 3] {
+    [
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+    ]
 }
 
 /// Poses of `traj` at `stamps`: linear in position, slerp in orientation, clamped to the ends.
@@ -144,6 +307,15 @@ pub fn interpolate(traj: &Trajectory, stamps: &[f64]) -> Result<Trajectory, Traj
             got: n,
         });
     }
+    let weights: Vec<(usize, f64)> = stamps
+        .iter()
+        .map(|&s| interp_weight(&traj.stamps, s))
+        .collect();
+    Ok(interpolate_with(traj, stamps, &weights))
+}
+
+/// Poses of `traj` (at least two) at `stamps` with their [`interp_weight`]s.
+fn interpolate_with(traj: &Trajectory, stamps: &[f64], weights: &[(usize, f64)]) -> Trajectory {
     let quats: Vec<[f64; 4]> = match &traj.quats_wxyz {
         Some(q) => q.clone(),
         None => traj
@@ -157,30 +329,17 @@ pub fn interpolate(traj: &Trajectory, stamps: &[f64]) -> Result<Trajectory, Traj
     };
     let mut poses = Vec::with_capacity(stamps.len());
     let mut out_q = Vec::with_capacity(stamps.len());
-    for &s in stamps {
-        let idx = traj.stamps.partition_point(|&x| x < s).clamp(1, n - 1);
-        let (t0, t1) = (traj.stamps[idx - 1], traj.stamps[idx]);
-        let dt = t1 - t0;
-        let f = if dt > 0.0 {
-            ((s - t0) / dt).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let (a, b) = (&traj.poses[idx - 1].t, &traj.poses[idx].t);
-        let t = [
-            a[0] + f * (b[0] - a[0]),
-            a[1] + f * (b[1] - a[1]),
-            a[2] + f * (b[2] - a[2]),
-        ];
+    for &(idx, f) in weights {
+        let t = lerp3(&traj.poses[idx - 1].t, &traj.poses[idx].t, f);
         let q = slerp_wxyz(quats[idx - 1], quats[idx], f);
         poses.push(Pose::from_quat_wxyz(t, q));
         out_q.push(q);
     }
-    Ok(Trajectory {
+    Trajectory {
         stamps: stamps.to_vec(),
         poses,
         quats_wxyz: Some(out_q),
-    })
+    }
 }
 
 #[cfg(test)]
@@ -273,5 +432,69 @@ mod tests {
         assert!((t.poses[1].yaw() - 0.125).abs() < 1e-12);
         // Clamped past the end.
         assert!((t.poses[2].t[0] - 2.0).abs() < 1e-15);
+    }
+
+    /// `matching` on stamps alone selects what `associate` selects, for both sync methods,
+    /// either trajectory longer, offsets and gaps.
+    #[test]
+    fn matching_from_stamps_is_what_associate_selects() {
+        let r = line(&[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 0.8]);
+        for est in [
+            line(&[0.1, 0.3, 0.31, 0.52]),
+            line(&[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 0.8]),
+            line(&[0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.6]),
+        ] {
+            for method in [SyncMethod::Nearest, SyncMethod::Interpolate] {
+                for offset in [0.0, 0.004] {
+                    let a = associate(&r, &est, 0.01, offset, method, false).unwrap();
+                    let m = matching(&r.stamps, &est.stamps, 0.01, offset, method, false).unwrap();
+                    let (pr, pe) = m.picks();
+                    let take = |t: &Trajectory, p: Pick| -> Vec<[f64; 3]> {
+                        match p {
+                            Pick::All => t.poses.iter().map(|p| p.t).collect(),
+                            Pick::Ids(ids) => ids.iter().map(|&i| t.poses[i].t).collect(),
+                            Pick::Interpolate { weights, .. } => weights
+                                .iter()
+                                .map(|&(i, f)| lerp3(&t.poses[i - 1].t, &t.poses[i].t, f))
+                                .collect(),
+                        }
+                    };
+                    let want = |t: &Trajectory| t.poses.iter().map(|p| p.t).collect::<Vec<_>>();
+                    assert_eq!(take(&r, pr), want(&a.reference), "{method:?} {offset}");
+                    assert_eq!(take(&est, pe), want(&a.estimate), "{method:?} {offset}");
+                    assert_eq!((m.unmatched, m.walked), (a.unmatched, a.walked));
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// The forward cursor finds what a binary search per stamp (evo's searchsorted) finds.
+        #[test]
+        fn the_cursor_finds_what_a_binary_search_finds(
+            mut a in proptest::collection::vec(0.0f64..10.0, 0..60),
+            mut b in proptest::collection::vec(0.0f64..10.0, 1..60),
+            max_diff in 0.0f64..0.5,
+            offset in -1.0f64..1.0,
+        ) {
+            a.sort_by(f64::total_cmp);
+            b.sort_by(f64::total_cmp);
+            let mut want = Vec::new();
+            let (first, last) = (b[0] + offset, b[b.len() - 1] + offset);
+            for (i, &s) in a.iter().enumerate() {
+                if s < first - max_diff || s > last + max_diff {
+                    continue;
+                }
+                let j = b.partition_point(|&x| x + offset <= s).min(b.len() - 1);
+                let ub = b[j] + offset - s;
+                let lb = if j > 0 { s - (b[j - 1] + offset) } else { f64::INFINITY };
+                if ub <= max_diff && ub < lb {
+                    want.push((i, j));
+                } else if lb <= max_diff && lb <= ub {
+                    want.push((i, j - 1));
+                }
+            }
+            proptest::prop_assert_eq!(matching_indices(&a, &b, max_diff, offset), want);
+        }
     }
 }

@@ -57,7 +57,17 @@ impl PairRule {
 
 /// Index pairs `(i, j)`, `i < j`, for `rule` on `traj` (evo picks them on the estimate).
 pub fn pair_ids(traj: &Trajectory, rule: &PairRule) -> Result<Vec<(usize, usize)>, TrajError> {
-    let n = traj.len();
+    pair_ids_of(traj.len(), &traj.stamps, |i| traj.poses[i].t, rule)
+}
+
+/// [`pair_ids`] on `n` poses given by their stamps (empty when untimed) and positions: what
+/// the rules read, so a caller holding no rotations picks the same pairs. `i` increases.
+pub fn pair_ids_of(
+    n: usize,
+    stamps: &[f64],
+    pos: impl Fn(usize) -> [f64; 3],
+    rule: &PairRule,
+) -> Result<Vec<(usize, usize)>, TrajError> {
     let pairs = match rule.unit {
         DeltaUnit::Frames => {
             let d = rule.delta as usize;
@@ -72,7 +82,7 @@ pub fn pair_ids(traj: &Trajectory, rule: &PairRule) -> Result<Vec<(usize, usize)
         }
         DeltaUnit::Meters => {
             if rule.all_pairs {
-                let dist = traj.distances();
+                let dist = super::distances_of(n, &pos);
                 let tol = rule.delta * rule.rel_tol;
                 let mut out = Vec::new();
                 for i in 0..n.saturating_sub(1) {
@@ -103,7 +113,7 @@ pub fn pair_ids(traj: &Trajectory, rule: &PairRule) -> Result<Vec<(usize, usize)
                 let mut ids = vec![0usize];
                 let mut path = 0.0;
                 for i in 1..n {
-                    let (a, b) = (&traj.poses[i].t, &traj.poses[i - 1].t);
+                    let (a, b) = (pos(i), pos(i - 1));
                     path += norm3([a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
                     if path >= rule.delta {
                         ids.push(i);
@@ -114,10 +124,10 @@ pub fn pair_ids(traj: &Trajectory, rule: &PairRule) -> Result<Vec<(usize, usize)
             }
         }
         DeltaUnit::Seconds => {
-            if !traj.is_timed() {
+            if stamps.is_empty() {
                 return Err(TrajError::Untimed);
             }
-            let s = &traj.stamps;
+            let s = stamps;
             let tol = rule.delta * rule.rel_tol;
             let mut out = Vec::new();
             let mut i = 0;
@@ -148,10 +158,8 @@ pub fn pair_ids(traj: &Trajectory, rule: &PairRule) -> Result<Vec<(usize, usize)
     if pairs.is_empty() {
         let span = match rule.unit {
             DeltaUnit::Frames => n.saturating_sub(1) as f64,
-            DeltaUnit::Meters => traj.distances().last().copied().unwrap_or(0.0),
-            DeltaUnit::Seconds => {
-                traj.stamps.last().unwrap_or(&0.0) - traj.stamps.first().unwrap_or(&0.0)
-            }
+            DeltaUnit::Meters => super::distances_of(n, &pos).last().copied().unwrap_or(0.0),
+            DeltaUnit::Seconds => stamps.last().unwrap_or(&0.0) - stamps.first().unwrap_or(&0.0),
         };
         return Err(TrajError::NoPairs {
             delta: rule.delta,
@@ -201,6 +209,50 @@ pub fn rpe(
         out.rot_deg.push(e.rotation_angle().to_degrees());
     }
     Ok(out)
+}
+
+/// [`rpe`] over `pairs` (as [`pair_ids_of`] gives them: `i` increasing) with the matched
+/// (reference, estimate) poses produced in order by `next`, holding only the poses between
+/// the ends of the pair at hand: memory grows with the delta, not with the trajectory.
+/// Errors are those of [`rpe`], bit for bit; `next` returning `None` early is `ended(k)`.
+pub fn rpe_streamed<E>(
+    pairs: Vec<(usize, usize)>,
+    mut next: impl FnMut() -> Result<Option<(Pose, Pose)>, E>,
+    ended: impl Fn(usize) -> E,
+) -> Result<RelativeErrors, E> {
+    let mut window: std::collections::VecDeque<(Pose, Pose)> = Default::default();
+    // Matched index of window[0].
+    let mut base = 0usize;
+    let mut trans_m = Vec::with_capacity(pairs.len());
+    let mut rot_deg = Vec::with_capacity(pairs.len());
+    for &(i, j) in &pairs {
+        debug_assert!(i >= base && j > i, "pairs must start in increasing order");
+        while base < i {
+            if window.pop_front().is_none() {
+                // Nothing held: skip the poses before `i` as they come.
+                match next()? {
+                    Some(_) => {}
+                    None => return Err(ended(base)),
+                }
+            }
+            base += 1;
+        }
+        while base + window.len() <= j {
+            match next()? {
+                Some(p) => window.push_back(p),
+                None => return Err(ended(base + window.len())),
+            }
+        }
+        let (a, b) = (&window[0], &window[j - base]);
+        let e = relative_error(&a.0, &b.0, &a.1, &b.1);
+        trans_m.push(e.translation_norm());
+        rot_deg.push(e.rotation_angle().to_degrees());
+    }
+    Ok(RelativeErrors {
+        pairs,
+        trans_m,
+        rot_deg,
+    })
 }
 
 /// `(Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)`: the motion error between two pose pairs.
@@ -262,10 +314,10 @@ impl Stats {
             };
         }
         let mean = pairwise_sum(e) / n as f64;
-        let sq: Vec<f64> = e.iter().map(|x| x * x).collect();
-        let rmse = (pairwise_sum(&sq) / n as f64).sqrt();
-        let dev: Vec<f64> = e.iter().map(|x| (x - mean) * (x - mean)).collect();
-        let std = (pairwise_sum(&dev) / n as f64).sqrt();
+        // The squares are summed as they are made: two vectors as long as `e` were 160 MB
+        // at 10 M errors, for the same additions in the same order.
+        let rmse = (pairwise_sum_by(e, |x| x * x) / n as f64).sqrt();
+        let std = (pairwise_sum_by(e, |x| (x - mean) * (x - mean)) / n as f64).sqrt();
         // The order statistics of a sort without the sort (O(n) selection; 3 of them per
         // report over 1 M errors were 0.15 s): values equal under `total_cmp` are the same
         // bits, so these are exactly the sorted array's elements.
@@ -300,32 +352,47 @@ impl Stats {
 /// numpy's pairwise summation (8-way unrolled blocks of ≤ 128), so means agree bit for bit
 /// in the common case.
 pub fn pairwise_sum(a: &[f64]) -> f64 {
+    pairwise_sum_by(a, |x| x)
+}
+
+/// [`pairwise_sum`] of `f(x)` over `a`: the same additions in the same order as summing a
+/// vector of the `f(x)`, without making it.
+pub fn pairwise_sum_by(a: &[f64], f: impl Fn(f64) -> f64 + Copy) -> f64 {
     let n = a.len();
     if n < 8 {
         let mut s = -0.0;
         for &x in a {
-            s += x;
+            s += f(x);
         }
         s
     } else if n <= 128 {
-        let mut r = [a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]];
+        let mut r = [
+            f(a[0]),
+            f(a[1]),
+            f(a[2]),
+            f(a[3]),
+            f(a[4]),
+            f(a[5]),
+            f(a[6]),
+            f(a[7]),
+        ];
         let mut i = 8;
         while i + 8 <= n {
             for k in 0..8 {
-                r[k] += a[i + k];
+                r[k] += f(a[i + k]);
             }
             i += 8;
         }
         let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
         while i < n {
-            s += a[i];
+            s += f(a[i]);
             i += 1;
         }
         s
     } else {
         let mut n2 = n / 2;
         n2 -= n2 % 8;
-        pairwise_sum(&a[..n2]) + pairwise_sum(&a[n2..])
+        pairwise_sum_by(&a[..n2], f) + pairwise_sum_by(&a[n2..], f)
     }
 }
 
@@ -485,5 +552,75 @@ mod tests {
         let v: Vec<f64> = (0..1000).map(|i| (i as f64).sqrt()).collect();
         let naive: f64 = v.iter().sum();
         assert!((pairwise_sum(&v) - naive).abs() < 1e-9);
+    }
+
+    fn rules() -> Vec<PairRule> {
+        let r = |delta, unit, all_pairs| PairRule {
+            delta,
+            unit,
+            all_pairs,
+            rel_tol: 0.1,
+        };
+        vec![
+            PairRule::frames(1),
+            PairRule::frames(7),
+            r(5.0, DeltaUnit::Frames, true),
+            r(2.0, DeltaUnit::Meters, false),
+            r(2.0, DeltaUnit::Meters, true),
+            r(1.5, DeltaUnit::Seconds, false),
+            r(1.5, DeltaUnit::Seconds, true),
+        ]
+    }
+
+    proptest::proptest! {
+        /// The streaming RPE is the in-memory one, bit for bit, for every pair rule.
+        #[test]
+        fn streamed_rpe_equals_the_in_memory_one(n in 2usize..300, noise in 0.0f64..0.5) {
+            let reference = circle(n, 0.0);
+            let estimate = circle(n, noise);
+            for rule in rules() {
+                let Ok(pairs) = pair_ids(&estimate, &rule) else { continue };
+                let whole = rpe(&reference, &estimate, &pairs).unwrap();
+                let mut k = 0;
+                let streamed = rpe_streamed(
+                    pairs.clone(),
+                    || -> Result<_, usize> {
+                        k += 1;
+                        Ok((k <= n).then(|| (reference.poses[k - 1], estimate.poses[k - 1])))
+                    },
+                    |at| at,
+                )
+                .unwrap();
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                proptest::prop_assert_eq!(&streamed.pairs, &pairs);
+                proptest::prop_assert_eq!(bits(&streamed.trans_m), bits(&whole.trans_m));
+                proptest::prop_assert_eq!(bits(&streamed.rot_deg), bits(&whole.rot_deg));
+            }
+        }
+
+        /// Summing `f(x)` as it is made is summing the vector of them.
+        #[test]
+        fn pairwise_sum_by_equals_the_sum_of_the_mapped_vector(
+            v in proptest::collection::vec(-1e3f64..1e3, 0..700)
+        ) {
+            let sq: Vec<f64> = v.iter().map(|x| x * x).collect();
+            proptest::prop_assert_eq!(pairwise_sum_by(&v, |x| x * x).to_bits(), pairwise_sum(&sq).to_bits());
+        }
+    }
+
+    #[test]
+    fn a_stream_that_ends_before_a_pair_names_where() {
+        let r = circle(10, 0.0);
+        let mut k = 0;
+        let err = rpe_streamed(
+            vec![(0, 1), (5, 12)],
+            || -> Result<_, usize> {
+                k += 1;
+                Ok((k <= 10).then(|| (r.poses[k - 1], r.poses[k - 1])))
+            },
+            |at| at,
+        )
+        .unwrap_err();
+        assert_eq!(err, 10);
     }
 }

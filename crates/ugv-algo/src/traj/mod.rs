@@ -28,7 +28,7 @@ pub struct Trajectory {
 impl Trajectory {
     /// Poses whose stamp equals the previous one.
     pub fn duplicate_stamps(&self) -> usize {
-        self.stamps.windows(2).filter(|w| w[0] == w[1]).count()
+        duplicate_stamps(&self.stamps)
     }
 
     /// Number of poses.
@@ -64,36 +64,55 @@ impl Trajectory {
 
     /// Travelled distance from the first pose to each pose (evo's `distances`).
     pub fn distances(&self) -> Vec<f64> {
-        let mut out = Vec::with_capacity(self.len());
-        let mut acc = 0.0;
-        for (i, p) in self.poses.iter().enumerate() {
-            if i > 0 {
-                let q = &self.poses[i - 1];
-                acc += pose::norm3([q.t[0] - p.t[0], q.t[1] - p.t[1], q.t[2] - p.t[2]]);
-            }
-            out.push(acc);
-        }
-        out
+        distances_of(self.len(), |i| self.poses[i].t)
     }
 
     /// Checks stamps are finite and strictly increasing (non-decreasing with
     /// `allow_duplicates`, where nearest association takes the earlier pose, as evo does);
     /// names the first offending index.
     pub fn check_stamps(&self, allow_duplicates: bool) -> Result<(), TrajError> {
-        for (i, &s) in self.stamps.iter().enumerate() {
-            if !s.is_finite() {
-                return Err(TrajError::BadStamp { index: i, stamp: s });
-            }
-            if i > 0 && (s < self.stamps[i - 1] || (s == self.stamps[i - 1] && !allow_duplicates)) {
-                return Err(TrajError::Unordered {
-                    index: i,
-                    previous: self.stamps[i - 1],
-                    stamp: s,
-                });
-            }
-        }
-        Ok(())
+        check_stamps(&self.stamps, allow_duplicates)
     }
+}
+
+/// Travelled distance from the first of `n` positions to each (evo's `distances`); the
+/// positions come from `pos` so that a trajectory and a bare list of positions share it.
+pub fn distances_of(n: usize, pos: impl Fn(usize) -> [f64; 3]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(n);
+    let mut acc = 0.0;
+    let mut prev = [0.0; 3];
+    for i in 0..n {
+        let p = pos(i);
+        if i > 0 {
+            acc += pose::norm3([prev[0] - p[0], prev[1] - p[1], prev[2] - p[2]]);
+        }
+        out.push(acc);
+        prev = p;
+    }
+    out
+}
+
+/// Checks stamps are finite and strictly increasing (non-decreasing with `allow_duplicates`);
+/// names the first offending index.
+pub fn check_stamps(stamps: &[f64], allow_duplicates: bool) -> Result<(), TrajError> {
+    for (i, &s) in stamps.iter().enumerate() {
+        if !s.is_finite() {
+            return Err(TrajError::BadStamp { index: i, stamp: s });
+        }
+        if i > 0 && (s < stamps[i - 1] || (s == stamps[i - 1] && !allow_duplicates)) {
+            return Err(TrajError::Unordered {
+                index: i,
+                previous: stamps[i - 1],
+                stamp: s,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Number of poses whose stamp repeats the one before.
+pub fn duplicate_stamps(stamps: &[f64]) -> usize {
+    stamps.windows(2).filter(|w| w[0] == w[1]).count()
 }
 
 /// Why a trajectory evaluation cannot be computed.

@@ -80,11 +80,21 @@ impl Pose {
                 *v = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
             }
         }
+        Pose {
+            r,
+            t: self.apply(o.t),
+        }
+    }
+
+    /// `R·p + t`: a point moved by this pose (the translation part of [`Pose::compose`],
+    /// bit for bit, for callers that hold positions only).
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let a = &self.r;
         let mut t = [0.0; 3];
         for (i, v) in t.iter_mut().enumerate() {
-            *v = a[i][0] * o.t[0] + a[i][1] * o.t[1] + a[i][2] * o.t[2] + self.t[i];
+            *v = a[i][0] * p[0] + a[i][1] * p[1] + a[i][2] * p[2] + self.t[i];
         }
-        Pose { r, t }
+        t
     }
 
     /// The inverse transform (rotation transposed).
