@@ -158,6 +158,9 @@ fn sha256_mapped(m: &memmap2::Mmap) -> [u8; 32] {
     let mut at = 0;
     while at < m.len() {
         let end = (at + MAP_STEP).min(m.len());
+        // One call maps the whole step instead of a fault per 64 KiB (a kernel without
+        // MADV_POPULATE_READ, before Linux 5.14, refuses it and the pages fault in as before).
+        let _ = m.advise_range(memmap2::Advice::PopulateRead, at, end - at);
         h.update(&m[at..end]);
         // SAFETY: a read-only file mapping: after MADV_DONTNEED a later access faults the
         // page in again from the file. `at` is a multiple of MAP_STEP, so page aligned.
