@@ -248,8 +248,10 @@ impl LogReader for PcapFile {
     }
 }
 
-/// Bytes consumed between two releases of mapped pages.
-const RELEASE_STEP: usize = 32 << 20;
+/// Bytes consumed between two releases of mapped pages: what stays resident of a capture at
+/// most. 32 MiB made a bag + pcap ingest peak ~47 MiB above the bag's alone; a `madvise`
+/// per 4 MiB is ~140 calls for a 10-minute capture.
+const RELEASE_STEP: usize = 4 << 20;
 
 #[cfg(test)]
 mod tests {
