@@ -51,11 +51,7 @@ pub fn evaluate(req: &Request) -> Result<Summary, OdometryError> {
         req.allow_duplicates,
     )
     .map_err(ctx)?;
-    let matched = m.len(if m.est_longer {
-        reference.stamps.len()
-    } else {
-        est.stamps.len()
-    });
+    let matched = m.matched;
     let (pick_ref, pick_est) = m.picks();
     let ref_pos = positions(&reference, pick_ref);
     let est_pos = positions(&est, pick_est);
@@ -77,11 +73,11 @@ pub fn evaluate(req: &Request) -> Result<Summary, OdometryError> {
     let (rpe_part, ape_part) = rayon::join(
         || -> Result<_, OdometryError> {
             let r = second_pass(req, &m, ids.map_err(ctx)?)?;
-            Ok(RpeStats {
+            let stats = RpeStats {
                 trans_m: Stats::of(&r.trans_m),
                 rot_deg: Stats::of(&r.rot_deg),
-            })
-            .map(|s| (s, r.pairs.len()))
+            };
+            Ok((stats, r.pairs.len()))
         },
         || ape(&ref_pos, &est_pos, req.align).map_err(ctx),
     );

@@ -97,6 +97,8 @@ pub struct Matching {
     pub short_ids: Vec<usize>,
     /// The longer trajectory's partners (empty when `identity`).
     pub long: LongPick,
+    /// Matched pose pairs.
+    pub matched: usize,
     /// Poses of the sparser trajectory without a partner.
     pub unmatched: usize,
     /// Which trajectory was walked.
@@ -120,15 +122,6 @@ pub enum Pick<'a> {
 }
 
 impl Matching {
-    /// Number of matched poses, given the shorter trajectory's length.
-    pub fn len(&self, short_len: usize) -> usize {
-        if self.identity {
-            short_len
-        } else {
-            self.short_ids.len()
-        }
-    }
-
     /// What to take from (the reference, the estimate).
     pub fn picks(&self) -> (Pick<'_>, Pick<'_>) {
         if self.identity {
@@ -193,6 +186,7 @@ pub fn matching(
             identity,
             short_ids: Vec::new(),
             long: LongPick::Nearest(Vec::new()),
+            matched: pairs.len(),
             unmatched,
             walked,
         });
@@ -216,6 +210,7 @@ pub fn matching(
     Ok(Matching {
         est_longer,
         identity,
+        matched: short_ids.len(),
         short_ids,
         long,
         unmatched,
