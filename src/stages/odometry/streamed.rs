@@ -27,6 +27,14 @@ use super::OdometryError;
 struct Lean {
     stamps: Vec<f64>,
     pos: Vec<[f64; 3]>,
+    /// Size and modification time when pass 1 read it: pass 2 refuses a file that changed.
+    identity: Option<(u64, std::time::SystemTime)>,
+}
+
+/// A file's size and modification time.
+fn identity(path: &std::path::Path) -> Result<Option<(u64, std::time::SystemTime)>, OdometryError> {
+    let m = std::fs::metadata(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
+    Ok(m.modified().ok().map(|t| (m.len(), t)))
 }
 
 /// Runs the comparison of `req` (TUM files) in two passes.
@@ -72,7 +80,18 @@ pub fn evaluate(req: &Request) -> Result<Summary, OdometryError> {
     let ids = pair_ids_of(matched, &stamps(side, pick), |k| pos[k], &req.pairs);
     let (rpe_part, ape_part) = rayon::join(
         || -> Result<_, OdometryError> {
-            let r = second_pass(req, &m, ids.map_err(ctx)?)?;
+            let ids = ids.map_err(ctx)?;
+            for (path, lean) in [(&req.est, &est), (&req.reference, &reference)] {
+                if identity(path)? != lean.identity {
+                    return Err(OdometryError::File {
+                        path: path.clone(),
+                        detail: "changed between the two passes of the evaluation (its size \
+                                 or modification time differs): run it again"
+                            .into(),
+                    });
+                }
+            }
+            let r = second_pass(req, &m, ids)?;
             let stats = RpeStats {
                 trans_m: Stats::of(&r.trans_m),
                 rot_deg: Stats::of(&r.rot_deg),
@@ -108,8 +127,11 @@ pub fn evaluate(req: &Request) -> Result<Summary, OdometryError> {
 /// Pass 1 over a file: its stamps (checked as [`super::trajio::read_file`] checks them) and
 /// positions.
 fn scan(path: &std::path::Path, allow_duplicates: bool) -> Result<Lean, OdometryError> {
+    let mut lean = Lean {
+        identity: identity(path)?,
+        ..Lean::default()
+    };
     let mut rows = TumStream::open(path)?;
-    let mut lean = Lean::default();
     while let Some(batch) = rows.next_batch()? {
         if lean.stamps.is_empty() {
             // Once, from the first batch's bytes per row: growing 10 M-pose vectors by
