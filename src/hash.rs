@@ -162,10 +162,7 @@ fn sha256_mapped(m: &memmap2::Mmap) -> [u8; 32] {
         // MADV_POPULATE_READ, before Linux 5.14, refuses it and the pages fault in as before).
         let _ = m.advise_range(memmap2::Advice::PopulateRead, at, end - at);
         h.update(&m[at..end]);
-        // SAFETY: a read-only file mapping: after MADV_DONTNEED a later access faults the
-        // page in again from the file. `at` is a multiple of MAP_STEP, so page aligned.
-        let _ =
-            unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, at, end - at) };
+        crate::mapped::release(m, at, end);
         at = end;
     }
     h.finalize()

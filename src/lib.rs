@@ -7,6 +7,7 @@
 pub mod config;
 pub mod dataset_manifest;
 pub mod hash;
+pub mod mapped;
 pub mod output;
 pub mod shared;
 pub mod stages;

@@ -152,6 +152,13 @@ fn standalone(
     } else {
         SyncMethod::Nearest
     };
+    let kitti = a.format == odometry::trajio::TrajFormat::Kitti || a.kitti_drift;
+    if a.stream == "always" && kitti {
+        anyhow::bail!(
+            "--stream always reads TUM files twice instead of holding them; KITTI files and \
+             --kitti-drift need every pose held (segment drift looks up to 800 m ahead)"
+        );
+    }
     let req = standalone::Request {
         est,
         reference,

@@ -172,6 +172,45 @@ fn two_passes_report_the_same_errors() {
     }
 }
 
+#[test]
+fn two_passes_are_refused_where_every_pose_must_be_held() {
+    let d = Dir::new();
+    let gt = d.write("gt.tum", drive(300, 100.0, 0.0, 0.0, |_| false));
+    let e = ugv![
+        "evaluate-odometry",
+        "--est",
+        &gt,
+        "--ref",
+        &gt,
+        "--kitti-drift",
+        "--stream",
+        "always"
+    ]
+    .code(1)
+    .stderr;
+    assert!(
+        e.contains("KITTI files and --kitti-drift need every pose held"),
+        "{e}"
+    );
+    // `auto` holds them.
+    let out = ugv![
+        "evaluate-odometry",
+        "--est",
+        &gt,
+        "--ref",
+        &gt,
+        "--kitti-drift",
+        "--delta",
+        "1",
+        "--delta-unit",
+        "frames",
+        "--json"
+    ]
+    .ok()
+    .json();
+    assert_eq!(out["matched"], 300);
+}
+
 /// Peak RSS of one standalone run.
 fn peak_kib(est: &PathBuf, gt: &PathBuf, stream: &str) -> u64 {
     let (code, kib) = ugv![

@@ -19,7 +19,7 @@ use ugv_algo::traj::{check_stamps, duplicate_stamps, Pose, TrajError};
 use ugv_formats::trajfile::TumRow;
 
 use super::standalone::{ApeStats, Request, RpeStats, Summary};
-use super::trajio::{Prefetched, TumStream};
+use super::trajio::TumStream;
 use super::OdometryError;
 
 /// What pass 1 keeps of a file.
@@ -143,13 +143,8 @@ fn scan(path: &std::path::Path, allow_duplicates: bool) -> Result<Lean, Odometry
         lean.stamps.extend(batch.iter().map(|r| r.t));
         lean.pos.extend(batch.iter().map(|r| r.xyz));
     }
-    check_stamps(&lean.stamps, allow_duplicates).map_err(|e| OdometryError::File {
-        path: path.to_path_buf(),
-        detail: format!(
-            "{e} (data line {})",
-            super::trajio::stamp_error_index(&e) + 1
-        ),
-    })?;
+    check_stamps(&lean.stamps, allow_duplicates)
+        .map_err(|e| super::trajio::stamp_error(path, &e))?;
     Ok(lean)
 }
 
@@ -203,11 +198,8 @@ fn second_pass(
     pairs: Vec<(usize, usize)>,
 ) -> Result<RelativeErrors, OdometryError> {
     let (pick_ref, pick_est) = m.picks();
-    // Each file is parsed one batch ahead on a thread of its own while the window is fed:
-    // at 10 M poses 13.2 → 9.x s (the parse and the pose arithmetic overlap).
-    let open = |p: &std::path::Path| TumStream::open(p).map(TumStream::prefetched);
-    let mut reference = MatchedPoses::new(open(&req.reference)?, pick_ref);
-    let mut est = MatchedPoses::new(open(&req.est)?, pick_est);
+    let mut reference = MatchedPoses::new(TumStream::open(&req.reference)?, pick_ref);
+    let mut est = MatchedPoses::new(TumStream::open(&req.est)?, pick_est);
     rpe_streamed(
         pairs,
         || Ok(reference.next()?.zip(est.next()?)),
@@ -225,7 +217,7 @@ fn second_pass(
 
 /// One side's matched poses, built in order from a second read of its file.
 struct MatchedPoses<'a> {
-    rows: Prefetched,
+    rows: TumStream,
     pick: Pick<'a>,
     /// Next matched index.
     k: usize,
@@ -239,7 +231,7 @@ struct MatchedPoses<'a> {
 }
 
 impl<'a> MatchedPoses<'a> {
-    fn new(rows: Prefetched, pick: Pick<'a>) -> MatchedPoses<'a> {
+    fn new(rows: TumStream, pick: Pick<'a>) -> MatchedPoses<'a> {
         MatchedPoses {
             rows,
             pick,

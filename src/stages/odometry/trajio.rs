@@ -69,10 +69,7 @@ pub fn read_file(
     };
     if traj.is_timed() {
         traj.check_stamps(allow_duplicates)
-            .map_err(|e| OdometryError::File {
-                path: path.to_path_buf(),
-                detail: format!("{e} (data line {})", stamp_error_index(&e) + 1),
-            })?;
+            .map_err(|e| stamp_error(path, &e))?;
     }
     Ok(traj)
 }
@@ -105,16 +102,7 @@ impl Bytes {
     /// (the page cache keeps them); nothing to do for bytes read into memory.
     fn release(&self, start: usize, end: usize) {
         if let Bytes::Mapped(m) = self {
-            const PAGE: usize = 4096;
-            let s = start / PAGE * PAGE;
-            let e = (end / PAGE * PAGE).min(m.len());
-            if e > s {
-                // SAFETY: a private read-only file mapping: after MADV_DONTNEED a later access
-                // faults the page in again from the file, so no byte changes.
-                let _ = unsafe {
-                    m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, s, e - s)
-                };
-            }
+            crate::mapped::release(m, start, end);
         }
     }
 }
@@ -129,8 +117,16 @@ impl std::ops::Deref for Bytes {
     }
 }
 
+/// A file's stamp error, naming its data line.
+pub fn stamp_error(path: &Path, e: &ugv_algo::traj::TrajError) -> OdometryError {
+    OdometryError::File {
+        path: path.to_path_buf(),
+        detail: format!("{e} (data line {})", stamp_error_index(e) + 1),
+    }
+}
+
 /// The pose index a stamp error names (0 for other errors).
-pub fn stamp_error_index(e: &ugv_algo::traj::TrajError) -> usize {
+fn stamp_error_index(e: &ugv_algo::traj::TrajError) -> usize {
     match e {
         ugv_algo::traj::TrajError::Unordered { index, .. }
         | ugv_algo::traj::TrajError::BadStamp { index, .. } => *index,
@@ -274,41 +270,6 @@ impl TumStream {
         }
         let per_row = self.done as f64 / self.poses as f64;
         ((self.bytes.len() - self.done) as f64 / per_row * 1.01) as usize + 1
-    }
-
-    /// The file.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// This stream parsed one batch ahead on a thread of its own, so that parsing overlaps
-    /// whatever the caller does with the rows.
-    pub fn prefetched(self) -> Prefetched {
-        let path = self.path.clone();
-        let (tx, rx) = std::sync::mpsc::sync_channel(1);
-        let mut stream = self;
-        std::thread::spawn(move || loop {
-            let batch = stream.next_batch();
-            let last = !matches!(batch, Ok(Some(_)));
-            // A closed channel means the reader stopped early: nothing left to do.
-            if tx.send(batch).is_err() || last {
-                return;
-            }
-        });
-        Prefetched { path, rx }
-    }
-}
-
-/// A [`TumStream`] read ahead by one batch (see [`TumStream::prefetched`]).
-pub struct Prefetched {
-    path: std::path::PathBuf,
-    rx: std::sync::mpsc::Receiver<Result<Option<Vec<TumRow>>, OdometryError>>,
-}
-
-impl Prefetched {
-    /// As [`TumStream::next_batch`]; `None` once the reading thread has ended.
-    pub fn next_batch(&mut self) -> Result<Option<Vec<TumRow>>, OdometryError> {
-        self.rx.recv().unwrap_or(Ok(None))
     }
 
     /// The file.

@@ -106,19 +106,13 @@ impl MappedLog {
     /// Drops the pages before `at` from the resident set (the kernel's fault-around leaves
     /// pages mapped around every range summed, so all of them, not only the ranges).
     fn release_before(&mut self, at: usize) {
-        const PAGE: usize = 4096;
+        use crate::mapped::PAGE;
         if at < self.released {
             // A range before the last release (a log read out of file order): start over.
             self.released = at / PAGE * PAGE;
         } else if at >= self.released + RELEASE_STEP {
-            let from = self.released;
             let to = (at / PAGE * PAGE).min(self.map.len());
-            // SAFETY: a read-only file mapping: after MADV_DONTNEED a later access faults
-            // the page in again from the file; `from` is page aligned, the range inside.
-            let _ = unsafe {
-                self.map
-                    .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, from, to - from)
-            };
+            crate::mapped::release(&self.map, self.released, to);
             self.released = to;
         }
     }
