@@ -19,23 +19,34 @@ Each LiDAR scan (or camera frame, per the recipe) is a candidate sample: its cam
 chosen by the [dataset.camera] policy within max_skew_ms, its steering and class labels at the \
 sample time; every dropped candidate is counted by reason. Splits are whole drives or routes. \
 Normalisation statistics come from the training split only. Written to a temporary directory \
-and renamed when complete; re-running with the same inputs reports `up to date`.")]
+and renamed when complete; re-running with the same inputs reports `up to date`.\n\n\
+Work units (docs/scale.md): `--part` does the costly half for some drives and writes a part \
+directory; `--merge PART...` turns parts into the dataset `build-dataset` builds over the same \
+drives, byte for byte:\n  \
+ugvdata build-dataset --pipeline P --part --drives drives/c1 --out parts/c1\n  \
+ugvdata build-dataset --pipeline P --merge parts/c1 parts/c2 --out datasets/steer")]
 pub struct DatasetArgs {
     /// Pipeline config with a [dataset] section (pipelines/*.toml).
     #[arg(long)]
     pipeline: PathBuf,
     /// Drive stores (from `ugvdata ingest`), optionally tagged with a route: DIR@ROUTE.
-    #[arg(long, required = true, num_args = 1..)]
+    #[arg(long, required_unless_present = "merge", num_args = 1..)]
     drives: Vec<String>,
-    /// Dataset directory to create.
+    /// Dataset directory to create (a part directory with --part).
     #[arg(long, short)]
     out: PathBuf,
-    #[arg(long, default_value = "both", value_parser = dataset::shards::FormatSet::parse,
-          help = dataset::shards::FormatSet::help())]
-    format: dataset::shards::FormatSet,
+    #[arg(long, value_parser = dataset::shards::FormatSet::parse,
+          help = format!("{} [default: both; with --merge: the parts']", dataset::shards::FormatSet::help()))]
+    format: Option<dataset::shards::FormatSet>,
     /// GeoJSON regions or CSV intervals for environment labels (overrides the config's path).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "merge")]
     labels: Option<PathBuf>,
+    /// Write a part (the map step) for --drives instead of a dataset.
+    #[arg(long, conflicts_with = "merge")]
+    part: bool,
+    /// Merge part directories (the reduce step) into the dataset at --out.
+    #[arg(long, num_args = 1.., value_name = "PART", conflicts_with = "drives")]
+    merge: Vec<PathBuf>,
     /// Worker threads (default: all cores); output is identical for any count.
     #[arg(long)]
     threads: Option<usize>,
@@ -49,6 +60,20 @@ pub struct DatasetArgs {
 
 /// Builds the dataset at `a.out`, on `a.threads` workers when given.
 pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
+    let progress = !a.json && std::io::stderr().is_terminal();
+    if !a.merge.is_empty() {
+        let req = dataset::part::MergeRequest {
+            pipeline: a.pipeline,
+            parts: a.merge,
+            out: a.out.clone(),
+            format: a.format,
+            force: a.force,
+            progress,
+        };
+        let o = with_threads(a.threads, || dataset::part::merge(&req))?
+            .with_context(|| format!("merging parts into dataset {}", a.out.display()))?;
+        return finish(&o, a.json);
+    }
     let req = dataset::BuildRequest {
         pipeline: a.pipeline,
         drives: a
@@ -57,27 +82,67 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
             .map(|d| dataset::DriveSpec::parse(d))
             .collect(),
         out: a.out.clone(),
-        format: a.format,
+        format: a.format.unwrap_or_else(dataset::shards::FormatSet::all),
         labels: a.labels,
         force: a.force,
-        progress: !a.json && std::io::stderr().is_terminal(),
+        progress,
     };
-    let run = || dataset::build(&req);
-    let o = match a.threads {
+    if a.part {
+        let o = with_threads(a.threads, || dataset::part::build_part(&req))?
+            .with_context(|| format!("building dataset part {}", a.out.display()))?;
+        if a.json {
+            print_json(&o)?;
+        } else {
+            print_out(&render_part(&o))?;
+        }
+        return Ok(exit::OK);
+    }
+    let o = with_threads(a.threads, || dataset::build(&req))?
+        .with_context(|| format!("building dataset {}", a.out.display()))?;
+    finish(&o, a.json)
+}
+
+/// Runs `f` on `threads` workers when given, else on rayon's default pool.
+fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> T + Send,
+) -> anyhow::Result<T> {
+    Ok(match threads {
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
             .build()
             .context("starting worker threads")?
-            .install(run),
-        None => run(),
-    }
-    .with_context(|| format!("building dataset {}", a.out.display()))?;
-    if a.json {
-        print_json(&o)?;
+            .install(f),
+        None => f(),
+    })
+}
+
+fn finish(o: &dataset::BuildOutcome, json: bool) -> anyhow::Result<i32> {
+    if json {
+        print_json(o)?;
     } else {
-        print_out(&render(&o))?;
+        print_out(&render(o))?;
     }
     Ok(exit::OK)
+}
+
+/// The text summary of a part.
+fn render_part(o: &dataset::part::PartOutcome) -> String {
+    let mut s = if o.up_to_date {
+        format!("{}: up to date ({} planned samples)\n", o.out, o.samples)
+    } else {
+        format!(
+            "{}: part with {} planned samples, {} bytes\n",
+            o.out, o.samples, o.bytes
+        )
+    };
+    for (k, v) in &o.drives {
+        s += &format!("  drive {k:20} {v:8} samples\n");
+    }
+    for (k, v) in &o.dropped {
+        s += &format!("  dropped {k:16} {v:8}\n");
+    }
+    s
 }
 
 /// The text summary: sample counts per split, drops by reason, and the shards.

@@ -15,6 +15,7 @@ mod races;
 mod readme;
 mod release;
 mod safety;
+mod scale;
 mod schemas;
 mod simulate;
 mod steering_sign;

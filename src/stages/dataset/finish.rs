@@ -2,7 +2,6 @@
 //! what the write pass measured.
 
 use super::*;
-use crate::store::manifest::SourceFile;
 
 pub(super) fn channel_stats(m: &Moments) -> ChannelStats {
     // Non-finite values (an empty channel's std) are written as null, as JSON has no NaN.
@@ -43,24 +42,43 @@ pub(super) fn skew_stats(skews: &[i64]) -> Option<Skew> {
     })
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish(
-    req: &BuildRequest,
-    cfg: &DatasetConfig,
-    pipeline: &PipelineConfig,
-    ctxs: &[DriveCtx],
-    plan: &[Planned],
-    w: Written,
-    drops: Drops,
-    balance_before: BTreeMap<String, Balance>,
-    labels: &LabelSource,
-    inputs_hash: &str,
-    tmp: &Path,
-    schedule_applies: bool,
-) -> Result<BuildOutcome, BuildError> {
+/// What a build or a merge knows when its shards are written.
+pub(super) struct Finish<'a, D> {
+    /// The dataset directory (for the outcome).
+    pub(super) out: &'a Path,
+    pub(super) cfg: &'a DatasetConfig,
+    pub(super) pipeline: &'a PipelineConfig,
+    pub(super) drives: &'a [D],
+    pub(super) plan: &'a [Planned],
+    pub(super) drops: Drops,
+    pub(super) balance_before: BTreeMap<String, Balance>,
+    pub(super) labels_sha256: Option<&'a str>,
+    pub(super) inputs_hash: &'a str,
+    /// The staging directory.
+    pub(super) tmp: &'a Path,
+    pub(super) schedule_applies: bool,
+}
+
+/// Writes `index.parquet`, `stats.json` and `manifest.json` into the staging directory.
+pub(super) fn finish<D: DriveMeta>(f: Finish<D>, w: Written) -> Result<BuildOutcome, BuildError> {
+    let Finish {
+        out,
+        cfg,
+        pipeline,
+        drives: ctxs,
+        plan,
+        drops,
+        balance_before,
+        labels_sha256,
+        inputs_hash,
+        tmp,
+        schedule_applies,
+    } = f;
     let mut split_counts: BTreeMap<String, u64> = BTreeMap::new();
     for p in plan {
-        *split_counts.entry(ctxs[p.di()].split.clone()).or_default() += 1;
+        *split_counts
+            .entry(ctxs[p.di()].split().to_string())
+            .or_default() += 1;
     }
     let balance_after = balance(plan, ctxs, cfg);
     let channels = w
@@ -82,7 +100,7 @@ pub(super) fn finish(
             let mut c = BTreeMap::<String, u64>::new();
             for p in plan
                 .iter()
-                .filter(|p| ctxs[p.di()].split == cfg.splits.train)
+                .filter(|p| ctxs[p.di()].split() == cfg.splits.train)
             {
                 *c.entry(p.corruption.get(e).name().to_string()).or_default() += 1;
             }
@@ -102,10 +120,16 @@ pub(super) fn finish(
             config: cfg.clone(),
             config_sha256: schedule::rank_hash(&serde_json::to_string(cfg).expect("config json")),
         },
-        labels_sha256: labels.sha256().map(String::from),
+        labels_sha256: labels_sha256.map(String::from),
         drives: ctxs
             .iter()
-            .map(|c| drive_entry(c, plan, ctxs))
+            .map(|c| {
+                c.entry(
+                    plan.iter()
+                        .filter(|p| ctxs[p.di()].name() == c.name())
+                        .count() as u64,
+                )
+            })
             .collect(),
         samples: plan.len() as u64,
         splits: split_counts
@@ -161,44 +185,7 @@ pub(super) fn finish(
         let p = tmp.join(name);
         std::fs::write(&p, bytes).map_err(io_err(&p))?;
     }
-    Ok(outcome(&req.out, &manifest, false))
-}
-
-pub(super) fn drive_entry(c: &DriveCtx, plan: &[Planned], ctxs: &[DriveCtx]) -> DriveEntry {
-    DriveEntry {
-        name: c.name.clone(),
-        route: c.route.clone(),
-        split: c.split.clone(),
-        inputs_hash: c.drive.manifest.inputs_hash.clone(),
-        drive_json_sha256: c.drive_json_sha256.clone(),
-        lossy: c.drive.manifest.lossy,
-        lidar_model: c.lidar_model.clone(),
-        scans_seen: c.scans_seen,
-        camera_frames: c.camera.as_ref().map(|(_, i)| i.total() as u64),
-        samples: plan.iter().filter(|p| ctxs[p.di()].name == c.name).count() as u64,
-        // File names only: the manifest is published, the user's directories are not.
-        sources: c
-            .drive
-            .manifest
-            .sources
-            .iter()
-            .map(|s| SourceEntry {
-                path: Path::new(&s.path)
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned()),
-                format: s.format,
-                // Where the logs were is the user's business, not the dataset's.
-                files: s
-                    .files
-                    .iter()
-                    .map(|f| SourceFile {
-                        location: None,
-                        ..f.clone()
-                    })
-                    .collect(),
-            })
-            .collect(),
-    }
+    Ok(outcome(out, &manifest, false))
 }
 
 pub(super) fn sample_format(cfg: &DatasetConfig, range_shape: Option<[usize; 3]>) -> SampleFormat {
@@ -243,10 +230,10 @@ pub(super) fn sample_format(cfg: &DatasetConfig, range_shape: Option<[usize; 3]>
     }
 }
 
-pub(super) fn write_index(
+pub(super) fn write_index<D: DriveMeta>(
     path: &Path,
     plan: &[Planned],
-    ctxs: &[DriveCtx],
+    ctxs: &[D],
     shards: &[ShardEntry],
 ) -> Result<(u64, String), BuildError> {
     use polars::prelude::*;
@@ -272,7 +259,7 @@ pub(super) fn write_index(
     let mut cursor: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
     let mut shard_of = Vec::with_capacity(plan.len());
     for p in plan {
-        let split = ctxs[p.di()].split.as_str();
+        let split = ctxs[p.di()].split();
         let list = by_split.get(split).map_or(&[][..], |l| &l[..]);
         let (si, n) = cursor.entry(split).or_default();
         while list.get(*si).is_some_and(|&(_, len)| *n >= len) {
@@ -298,15 +285,13 @@ pub(super) fn write_index(
             Column::new(
                 "split".into(),
                 plan.iter()
-                    .map(|p| ctxs[p.di()].split.as_str())
+                    .map(|p| ctxs[p.di()].split())
                     .collect::<Vec<_>>(),
             ),
             Column::new("shard".into(), shard_of),
             Column::new(
                 "drive".into(),
-                plan.iter()
-                    .map(|p| ctxs[p.di()].name.as_str())
-                    .collect::<Vec<_>>(),
+                plan.iter().map(|p| ctxs[p.di()].name()).collect::<Vec<_>>(),
             ),
             Column::new(
                 "time_ns".into(),
@@ -321,10 +306,7 @@ pub(super) fn write_index(
             Column::new(
                 "camera_time_ns".into(),
                 plan.iter()
-                    .map(|p| {
-                        p.cam()
-                            .and_then(|c| ctxs[p.di()].camera.as_ref().map(|(_, i)| i.times[c]))
-                    })
+                    .map(|p| p.camera_time_ns(&ctxs[p.di()]))
                     .collect::<Vec<_>>(),
             ),
             Column::new(

@@ -10,7 +10,10 @@
 
 pub mod camera;
 mod finish;
+mod meta;
+pub mod part;
 mod plan;
+mod sample;
 mod write;
 /// The `[dataset]` section (defined with the other configs, which odometry reads too).
 pub use crate::config::dataset as config;
@@ -44,7 +47,9 @@ use config::{
     Trigger,
 };
 use finish::*;
+use meta::DriveMeta;
 use plan::*;
+use sample::{Built, Made, SampleCore};
 use schedule::Corruption;
 use shards::{FormatSet, ParquetRow, SampleRecord, ShardEntry, SplitShards};
 use write::*;
@@ -119,6 +124,16 @@ pub enum BuildError {
     /// A drive cannot serve this recipe, or its labels or scans cannot be read.
     #[error(transparent)]
     Data(#[from] DataError),
+    /// A dataset part (`build-dataset --part`) is damaged or does not fit the merge.
+    #[error("{path}: byte {offset}: {detail}")]
+    Part {
+        /// The part's `part.json` or `samples.bin`.
+        path: PathBuf,
+        /// Where in the file.
+        offset: u64,
+        /// What was expected.
+        detail: String,
+    },
 }
 
 impl From<OutputError> for BuildError {
@@ -308,62 +323,55 @@ impl LabelSource {
     }
 }
 
-/// Runs a build.
-pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
-    let pipeline = PipelineConfig::load(&req.pipeline)?;
-    let cfg = DatasetConfig::from_value(pipeline.other.get("dataset"))
-        .map_err(|d| BuildError::Config(format!("{}: {d}", req.pipeline.display())))?;
-    if req.drives.is_empty() {
-        return Err(BuildError::Config(
-            "no drives given (--drives DIR[@ROUTE]...)".into(),
-        ));
-    }
-    let label_source = if cfg.labels.contains(&Label::Environment) {
-        let path = labels::label_path(req.labels.as_deref(), cfg.environment.path.as_deref(), &req.pipeline)
-            .ok_or_else(|| BuildError::Config(format!(
-                "{}: [dataset.environment] path: environment labels need a GeoJSON or CSV file (set path, or pass --labels FILE)",
-                req.pipeline.display()
-            )))?;
-        match cfg.environment.source {
-            EnvironmentSource::Geojson => {
-                LabelSource::Regions(Regions::load(&path, &cfg.environment)?)
-            }
-            EnvironmentSource::Csv => {
-                LabelSource::Intervals(Intervals::load(&path, &cfg.environment)?)
-            }
-        }
-    } else {
-        LabelSource::None
-    };
+/// The pipeline file and its `[dataset]` section.
+fn load_config(pipeline: &Path) -> Result<(PipelineConfig, DatasetConfig), BuildError> {
+    let p = PipelineConfig::load(pipeline)?;
+    let cfg = DatasetConfig::from_value(p.other.get("dataset"))
+        .map_err(|d| BuildError::Config(format!("{}: {d}", pipeline.display())))?;
+    Ok((p, cfg))
+}
 
-    let mut ctxs = open_drives(req, &cfg, &label_source)?;
-    let inputs_hash = inputs_hash(&cfg, &ctxs, &label_source, req.format);
-    if !req.force && req.out.is_dir() {
-        if let Some(o) = up_to_date(&req.out, &inputs_hash) {
-            return Ok(o);
-        }
+/// The environment labels the recipe asks for, from `--labels` or the config's path.
+fn load_labels(req: &BuildRequest, cfg: &DatasetConfig) -> Result<LabelSource, BuildError> {
+    if !cfg.labels.contains(&Label::Environment) {
+        return Ok(LabelSource::None);
     }
-    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
-    inputs.push(req.pipeline.clone());
-    inputs.extend(req.labels.clone());
-    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
+    let path = labels::label_path(req.labels.as_deref(), cfg.environment.path.as_deref(), &req.pipeline)
+        .ok_or_else(|| BuildError::Config(format!(
+            "{}: [dataset.environment] path: environment labels need a GeoJSON or CSV file (set path, or pass --labels FILE)",
+            req.pipeline.display()
+        )))?;
+    Ok(match cfg.environment.source {
+        EnvironmentSource::Geojson => LabelSource::Regions(Regions::load(&path, &cfg.environment)?),
+        EnvironmentSource::Csv => LabelSource::Intervals(Intervals::load(&path, &cfg.environment)?),
+    })
+}
 
-    // Plan pass.
-    let mut drops = Drops::default();
+/// The plan pass over every drive: the planned samples in drive order, and each drive's
+/// dropped candidates. The label signals are released afterwards, and each drive's camera
+/// index keeps only the frames samples use.
+fn plan_drives(
+    ctxs: &mut [DriveCtx],
+    cfg: &DatasetConfig,
+    label_source: &LabelSource,
+) -> Result<(Vec<Planned>, Vec<Drops>), BuildError> {
+    let mut drops = Vec::new();
     let mut plan: Vec<Planned> = Vec::new();
     for (i, ctx) in ctxs.iter_mut().enumerate() {
-        plan_drive(i, ctx, &cfg, &label_source, &mut drops, &mut plan)?;
+        let mut d = Drops::default();
+        plan_drive(i, ctx, cfg, label_source, &mut d, &mut plan)?;
+        drops.push(d);
     }
-    let balance_before = balance(&plan, &ctxs, &cfg);
-    rebalance(&mut plan, &ctxs, &cfg, &mut drops);
-    // The plan lives through the whole write pass: drop the slack of its doublings, and
-    // keep only the camera frames samples use.
-    plan.shrink_to_fit();
     for ctx in ctxs.iter_mut() {
         // Labels are in the plan now; their signals are not needed again.
         ctx.steering = None;
         ctx.track = None;
     }
+    Ok((plan, drops))
+}
+
+/// Keeps only the camera frames samples use (the plan lives through the whole write pass).
+fn keep_used_frames(plan: &mut [Planned], ctxs: &mut [DriveCtx]) {
     // A drive's samples are contiguous in the plan (the write pass relies on it too).
     for run in plan.chunk_by_mut(|a, b| a.drive == b.drive) {
         let Some((_, idx)) = ctxs[run[0].di()].camera.as_mut() else {
@@ -379,43 +387,96 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
             }
         }
     }
-    if plan.is_empty() {
-        return Err(BuildError::Empty(format!(
-            "every candidate sample was dropped ({}); check the alignment and label settings",
-            if drops.0.is_empty() {
-                "no scans or frames".to_string()
-            } else {
-                drops
-                    .0
-                    .iter()
-                    .map(|(k, v)| format!("{k}: {v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            }
-        )));
+}
+
+/// The error when no candidate sample survived.
+fn no_samples(drops: &Drops) -> BuildError {
+    BuildError::Empty(format!(
+        "every candidate sample was dropped ({}); check the alignment and label settings",
+        if drops.0.is_empty() {
+            "no scans or frames".to_string()
+        } else {
+            drops
+                .0
+                .iter()
+                .map(|(k, v)| format!("{k}: {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    ))
+}
+
+/// Sums per-drive drop counts.
+fn total_drops(per_drive: impl IntoIterator<Item = BTreeMap<String, u64>>) -> Drops {
+    let mut all = Drops::default();
+    for d in per_drive {
+        for (k, v) in d {
+            *all.0.entry(k).or_default() += v;
+        }
     }
-    let schedule_applies =
-        cfg.inputs.contains(&Input::Camera) && cfg.inputs.contains(&Input::Range);
+    all
+}
+
+/// True when the recipe has both sensors, so training samples get a failure schedule.
+fn schedule_applies(cfg: &DatasetConfig) -> bool {
+    cfg.inputs.contains(&Input::Camera) && cfg.inputs.contains(&Input::Range)
+}
+
+/// Runs a build.
+pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
+    let (pipeline, cfg) = load_config(&req.pipeline)?;
+    if req.drives.is_empty() {
+        return Err(BuildError::Config(
+            "no drives given (--drives DIR[@ROUTE]...)".into(),
+        ));
+    }
+    let label_source = load_labels(req, &cfg)?;
+    let mut ctxs = open_drives(req, &cfg, &label_source)?;
+    let inputs_hash = inputs_hash(&cfg, &ctxs, label_source.sha256(), req.format);
+    if !req.force && req.out.is_dir() {
+        if let Some(o) = up_to_date(&req.out, &inputs_hash) {
+            return Ok(o);
+        }
+    }
+    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
+    inputs.push(req.pipeline.clone());
+    inputs.extend(req.labels.clone());
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
+
+    let (mut plan, per_drive) = plan_drives(&mut ctxs, &cfg, &label_source)?;
+    let mut drops = total_drops(per_drive.into_iter().map(|d| d.0));
+    let balance_before = balance(&plan, &ctxs, &cfg);
+    rebalance(&mut plan, &ctxs, &cfg, &mut drops);
+    // The plan lives through the whole write pass: drop the slack of its doublings.
+    plan.shrink_to_fit();
+    keep_used_frames(&mut plan, &mut ctxs);
+    if plan.is_empty() {
+        return Err(no_samples(&drops));
+    }
+    let schedule_applies = schedule_applies(&cfg);
     if schedule_applies {
         assign_schedule(&mut plan, &ctxs, &cfg);
     }
 
     let tmp = staging.dir().to_path_buf();
-    let outcome = write_all(req, &cfg, &ctxs, &plan, &tmp).and_then(|w| {
-        finish(
-            req,
-            &cfg,
-            &pipeline,
-            &ctxs,
-            &plan,
-            w,
+    let sink = ShardSink::new(&ctxs, &cfg, req.format, &tmp);
+    let written = write_all(req.progress, req.format, &cfg, &ctxs, &plan, sink)
+        .and_then(|(sink, skews)| sink.close(skews));
+    let outcome = written.and_then(|w| {
+        let f = Finish {
+            out: &req.out,
+            cfg: &cfg,
+            pipeline: &pipeline,
+            drives: &ctxs,
+            plan: &plan,
             drops,
             balance_before,
-            &label_source,
-            &inputs_hash,
-            &tmp,
+            labels_sha256: label_source.sha256(),
+            inputs_hash: &inputs_hash,
+            tmp: &tmp,
             schedule_applies,
-        )
+        };
+        finish(f, w)
     })?;
     staging.publish()?;
     Ok(outcome)
@@ -571,18 +632,18 @@ fn split_of(
         })
 }
 
-fn inputs_hash(
+fn inputs_hash<D: DriveMeta>(
     cfg: &DatasetConfig,
-    ctxs: &[DriveCtx],
-    labels: &LabelSource,
+    drives: &[D],
+    labels_sha256: Option<&str>,
     format: FormatSet,
 ) -> String {
     let v = json!({
         "tool": env!("CARGO_PKG_VERSION"),
         "config": cfg,
         "format": format,
-        "labels_sha256": labels.sha256(),
-        "drives": ctxs.iter().map(|c| json!({"name": c.name, "route": c.route, "drive_json_sha256": c.drive_json_sha256})).collect::<Vec<_>>(),
+        "labels_sha256": labels_sha256,
+        "drives": drives.iter().map(|c| json!({"name": c.name(), "route": c.route(), "drive_json_sha256": c.drive_json_sha256()})).collect::<Vec<_>>(),
         "jpeg_decoder": jpeg_decoder(cfg),
     });
     schedule::rank_hash(&v.to_string())
@@ -590,6 +651,20 @@ fn inputs_hash(
 
 /// The JPEG decoder whose pixels the dataset holds: part of the inputs hash and the manifest,
 /// since another JPEG library could round the reduced IDCT differently.
+/// A progress bar on stderr counting samples, or a hidden one.
+fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    indicatif::ProgressBar::new(len).with_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} samples {{per_sec}} eta {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    )
+}
+
 fn jpeg_decoder(cfg: &DatasetConfig) -> String {
     match cfg.camera.jpeg_scaling {
         JpegScaling::None => "zune-jpeg 0.5 (full size) + Pillow-exact BILINEAR".into(),

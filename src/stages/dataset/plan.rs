@@ -29,13 +29,13 @@ impl Planned {
     }
 
     /// The sample key, `{drive}-{number:06}`.
-    pub(super) fn key(&self, ctxs: &[DriveCtx]) -> String {
-        self.key_in(&ctxs[self.di()])
+    pub(super) fn key<D: DriveMeta>(&self, drives: &[D]) -> String {
+        self.key_in(&drives[self.di()])
     }
 
     /// The same, given the sample's drive.
-    pub(super) fn key_in(&self, ctx: &DriveCtx) -> String {
-        format!("{}-{:06}", ctx.name, self.seq)
+    pub(super) fn key_in(&self, drive: &impl DriveMeta) -> String {
+        format!("{}-{:06}", drive.name(), self.seq)
     }
 
     pub(super) fn cam(&self) -> Option<usize> {
@@ -48,11 +48,16 @@ impl Planned {
     }
 
     /// Camera time − scan time (LiDAR trigger with a camera).
-    pub(super) fn skew_ns(&self, ctx: &DriveCtx) -> Option<i64> {
-        match (self.lidar, self.cam(), &ctx.camera) {
-            (true, Some(c), Some((_, idx))) => Some(idx.times[c] - self.time_ns),
+    pub(super) fn skew_ns(&self, drive: &impl DriveMeta) -> Option<i64> {
+        match (self.lidar, self.cam()) {
+            (true, Some(c)) => Some(drive.camera_time(c) - self.time_ns),
             _ => None,
         }
+    }
+
+    /// The camera frame's time.
+    pub(super) fn camera_time_ns(&self, drive: &impl DriveMeta) -> Option<i64> {
+        self.cam().map(|c| drive.camera_time(c))
     }
 
     pub(super) fn class(&self) -> Option<usize> {
@@ -295,14 +300,14 @@ pub(super) fn balance_class(p: &Planned, cfg: &DatasetConfig) -> Option<usize> {
 }
 
 /// Per split: steering class counts and environment class counts.
-pub(super) fn balance(
+pub(super) fn balance<D: DriveMeta>(
     plan: &[Planned],
-    ctxs: &[DriveCtx],
+    drives: &[D],
     cfg: &DatasetConfig,
 ) -> BTreeMap<String, Balance> {
     let mut out: BTreeMap<String, Balance> = BTreeMap::new();
     for p in plan {
-        let e = out.entry(ctxs[p.di()].split.clone()).or_default();
+        let e = out.entry(drives[p.di()].split().to_string()).or_default();
         if let Some(s) = p.steering {
             let class =
                 STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)];
@@ -317,9 +322,9 @@ pub(super) fn balance(
     out
 }
 
-pub(super) fn rebalance(
+pub(super) fn rebalance<D: DriveMeta>(
     plan: &mut Vec<Planned>,
-    ctxs: &[DriveCtx],
+    drives: &[D],
     cfg: &DatasetConfig,
     drops: &mut Drops,
 ) {
@@ -327,9 +332,9 @@ pub(super) fn rebalance(
         return;
     }
     let train: Vec<usize> = (0..plan.len())
-        .filter(|&i| ctxs[plan[i].di()].split == cfg.splits.train)
+        .filter(|&i| drives[plan[i].di()].split() == cfg.splits.train)
         .collect();
-    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(ctxs)).collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(drives)).collect();
     let classes: Vec<usize> = train
         .iter()
         .map(|&i| balance_class(&plan[i], cfg).unwrap_or(1))
@@ -357,11 +362,15 @@ pub(super) fn rebalance(
     });
 }
 
-pub(super) fn assign_schedule(plan: &mut [Planned], ctxs: &[DriveCtx], cfg: &DatasetConfig) {
+pub(super) fn assign_schedule<D: DriveMeta>(
+    plan: &mut [Planned],
+    drives: &[D],
+    cfg: &DatasetConfig,
+) {
     let train: Vec<usize> = (0..plan.len())
-        .filter(|&i| ctxs[plan[i].di()].split == cfg.splits.train)
+        .filter(|&i| drives[plan[i].di()].split() == cfg.splits.train)
         .collect();
-    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(ctxs)).collect();
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(drives)).collect();
     for epoch in 0..cfg.failures.epochs {
         let s = schedule::epoch_schedule(
             &keys,

@@ -81,33 +81,6 @@ pub(super) fn produce<'p>(
     Ok(())
 }
 
-pub(super) struct Made {
-    pub(super) rec: SampleRecord,
-    pub(super) moments: Vec<Moments>,
-    pub(super) range_shape: Option<[usize; 3]>,
-}
-
-/// The `.json` member of a sample.
-#[derive(Serialize)]
-pub(super) struct SampleJson<'a> {
-    pub(super) key: &'a str,
-    pub(super) drive: &'a str,
-    pub(super) route: Option<&'a str>,
-    pub(super) split: &'a str,
-    pub(super) time_ns: i64,
-    pub(super) lidar_time_ns: Option<i64>,
-    pub(super) lidar_scan: Option<u64>,
-    pub(super) lidar_points: Option<usize>,
-    pub(super) camera_time_ns: Option<i64>,
-    pub(super) camera_frame: Option<usize>,
-    pub(super) skew_ms: Option<f64>,
-    pub(super) steering: Option<f64>,
-    pub(super) steering_class: Option<&'a str>,
-    pub(super) class: Option<&'a str>,
-    pub(super) class_index: Option<usize>,
-    pub(super) corruption: Vec<&'static str>,
-}
-
 pub(super) struct Written {
     pub(super) shards: Vec<ShardEntry>,
     pub(super) channels: Vec<(String, Moments)>,
@@ -115,84 +88,48 @@ pub(super) struct Written {
     pub(super) range_shape: Option<[usize; 3]>,
 }
 
-/// One sample's members and statistics; `rows` also fills the Parquet row's pixel columns.
+/// One sample's members and statistics; `rows` also keeps the Parquet row's pixel columns.
 pub(super) fn make(
     job: &Job,
     ctx: &DriveCtx,
     cfg: &DatasetConfig,
     train: bool,
     rows: bool,
-) -> Result<Made, BuildError> {
+) -> Result<Built, BuildError> {
     let p = job.p;
-    let key = p.key_in(ctx);
-    let mut members: Vec<(&'static str, Vec<u8>)> = Vec::new();
-    let mut moments = Vec::new();
-    let mut row = ParquetRow {
-        key: key.clone(),
-        drive: ctx.name.clone(),
-        route: ctx.route.clone(),
-        lidar_time_ns: p.scan().map(|_| p.time_ns),
-        lidar_scan: p.scan().map(|s| s as i64),
-        camera_time_ns: None,
-        camera_frame: None,
-        skew_ns: p.skew_ns(ctx),
-        steering: p.steering,
-        steering_class: p.steering.map(|s| {
-            STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)].to_string()
-        }),
-        class: p.class().map(|c| cfg.environment.classes[c].clone()),
-        class_index: p.class().map(|c| c as i64),
-        corruption: p.corruption.iter().map(|c| c.name().to_string()).collect(),
+    let mut b = Built {
+        core: SampleCore {
+            lidar: p.lidar,
+            seq: p.seq,
+            time_ns: p.time_ns,
+            camera_time_ns: None,
+            camera_frame: None,
+            lidar_points: job.scan.as_ref().map(|(s, _)| s.meta.points),
+            steering: p.steering,
+            class: p.class(),
+        },
+        members: Vec::new(),
+        moments: Vec::new(),
+        range_shape: None,
         rgb: None,
         range: None,
+        corruption: p.corruption.clone(),
     };
-    let mut camera_frame = None;
-    let mut range_shape = None;
-    let mut camera_time = None;
     if let Some(c) = camera_part(job, ctx, cfg, train, rows)? {
-        moments.extend(c.moments);
-        members.push(("rgb.png", c.png));
-        camera_frame = Some(c.frame);
-        camera_time = Some(c.time);
-        row.rgb = c.pixels;
+        b.moments.extend(c.moments);
+        b.members.push(("rgb.png", c.png));
+        b.core.camera_frame = Some(c.frame);
+        b.core.camera_time_ns = Some(c.time);
+        b.rgb = c.pixels;
     }
-    row.camera_time_ns = camera_time;
-    row.camera_frame = camera_frame.map(|f| f as i64);
     if let Some((scan, ic)) = &job.scan {
         let r = range_part(&scans::range_image(scan, ic)?, cfg, train, rows);
-        moments.extend(r.moments);
-        members.extend(r.members);
-        range_shape = Some(r.shape);
-        row.range = r.raw;
+        b.moments.extend(r.moments);
+        b.members.extend(r.members);
+        b.range_shape = Some(r.shape);
+        b.range = r.raw;
     }
-    let sj = SampleJson {
-        key: &key,
-        drive: &ctx.name,
-        route: ctx.route.as_deref(),
-        split: &ctx.split,
-        time_ns: p.time_ns,
-        lidar_time_ns: p.scan().map(|_| p.time_ns),
-        lidar_scan: p.scan(),
-        lidar_points: job.scan.as_ref().map(|(s, _)| s.meta.points),
-        camera_time_ns: camera_time,
-        camera_frame,
-        skew_ms: p.skew_ns(ctx).map(|s| s as f64 / 1e6),
-        steering: p.steering,
-        steering_class: p
-            .steering
-            .map(|s| STEERING_CLASSES[labels::steering_class(s, cfg.steering.straight_threshold)]),
-        class: p.class().map(|c| cfg.environment.classes[c].as_str()),
-        class_index: p.class(),
-        corruption: p.corruption.iter().map(|c| c.name()).collect(),
-    };
-    let mut js = serde_json::to_vec(&sj).expect("sample json");
-    js.push(b'\n');
-    members.push(("json", js));
-    Ok(Made {
-        rec: SampleRecord { key, members, row },
-        moments,
-        range_shape,
-    })
+    Ok(b)
 }
 
 /// What a sample's camera frame adds.
@@ -313,51 +250,112 @@ fn range_part(
     }
 }
 
-/// What the writer thread returns: each split's shards, the merged training moments, the
-/// range image shape.
-type WriterOut = (
-    BTreeMap<String, SplitShards>,
-    Vec<Moments>,
-    Option<[usize; 3]>,
-);
+/// Where the write pass's samples go, one drive's batch at a time in plan order: a build's
+/// shards ([`ShardSink`]) or a part's sample file (`part::PartSink`).
+pub(super) trait Sink: Send {
+    /// Takes the next batch of drive `di`'s samples.
+    fn take(&mut self, di: usize, batch: Vec<Built>) -> Result<(), BuildError>;
+}
 
-/// The writer thread: appends each batch to its split's shards in the order batches arrive
-/// (plan order), merging the training samples' moments.
-fn write_batches(
-    wrx: std::sync::mpsc::Receiver<(usize, Vec<Made>)>,
-    ctxs: &[DriveCtx],
-    cfg: &DatasetConfig,
-    req: &BuildRequest,
-    tmp: &Path,
-    target: u64,
-    bar: &indicatif::ProgressBar,
-) -> Result<WriterOut, BuildError> {
-    let mut splits: BTreeMap<String, SplitShards> = BTreeMap::new();
-    let mut channels: Vec<Moments> = Vec::new();
-    let mut range_shape = None;
-    for (di, made) in wrx {
-        let ctx = &ctxs[di];
-        let train = ctx.split == cfg.splits.train;
-        let shards = splits.entry(ctx.split.clone()).or_insert_with(|| {
-            SplitShards::new(tmp, &ctx.split, req.format, target, cfg.shards.max_samples)
-        });
-        for m in made {
-            if train {
-                if channels.is_empty() {
-                    channels = vec![Moments::default(); m.moments.len()];
-                }
-                for (a, b) in channels.iter_mut().zip(&m.moments) {
-                    a.merge(b);
-                }
-            }
-            if m.range_shape.is_some() {
-                range_shape = m.range_shape;
-            }
-            shards.push(m.rec)?;
-            bar.inc(1);
+/// The shards of every split, the merged training moments and the range image shape.
+pub(super) struct ShardSink<'a, D> {
+    drives: &'a [D],
+    cfg: &'a DatasetConfig,
+    format: FormatSet,
+    tmp: &'a Path,
+    splits: BTreeMap<String, SplitShards>,
+    channels: Vec<Moments>,
+    range_shape: Option<[usize; 3]>,
+}
+
+impl<'a, D: DriveMeta> ShardSink<'a, D> {
+    /// Shards written into `tmp`.
+    pub(super) fn new(
+        drives: &'a [D],
+        cfg: &'a DatasetConfig,
+        format: FormatSet,
+        tmp: &'a Path,
+    ) -> Self {
+        ShardSink {
+            drives,
+            cfg,
+            format,
+            tmp,
+            splits: BTreeMap::new(),
+            channels: Vec::new(),
+            range_shape: None,
         }
     }
-    Ok((splits, channels, range_shape))
+
+    /// Appends one finished sample of drive `di` to its split's shards, merging its moments
+    /// when it is a training sample (in plan order, so the statistics are bit-identical
+    /// however the samples were made).
+    pub(super) fn push(&mut self, di: usize, m: Made) -> Result<(), BuildError> {
+        let d = &self.drives[di];
+        let split = d.split();
+        if split == self.cfg.splits.train {
+            if self.channels.is_empty() {
+                self.channels = vec![Moments::default(); m.moments.len()];
+            }
+            for (a, b) in self.channels.iter_mut().zip(&m.moments) {
+                a.merge(b);
+            }
+        }
+        if m.range_shape.is_some() {
+            self.range_shape = m.range_shape;
+        }
+        let target = (self.cfg.shards.target_mb * 1e6) as u64;
+        let shards = self.splits.entry(split.to_string()).or_insert_with(|| {
+            SplitShards::new(
+                self.tmp,
+                split,
+                self.format,
+                target,
+                self.cfg.shards.max_samples,
+            )
+        });
+        shards.push(m.rec)
+    }
+
+    /// Closes the shards; `skews` are the samples' camera − LiDAR times.
+    pub(super) fn close(self, skews: Vec<i64>) -> Result<Written, BuildError> {
+        let cfg = self.cfg;
+        let mut all = Vec::new();
+        for (_, mut s) in self.splits {
+            s.close()?;
+            all.extend(s.done);
+        }
+        let mut names = Vec::new();
+        if cfg.inputs.contains(&Input::Camera) {
+            names.extend(["rgb_r", "rgb_g", "rgb_b"].map(String::from));
+        }
+        if cfg.inputs.contains(&Input::Range) {
+            names.push("range".into());
+            if cfg.lidar.intensity {
+                names.push("intensity".into());
+            }
+        }
+        let mut channels = self.channels;
+        if channels.is_empty() {
+            channels = vec![Moments::default(); names.len()];
+        }
+        Ok(Written {
+            shards: all,
+            channels: names.into_iter().zip(channels).collect(),
+            skews,
+            range_shape: self.range_shape,
+        })
+    }
+}
+
+impl<D: DriveMeta + Sync> Sink for ShardSink<'_, D> {
+    fn take(&mut self, di: usize, batch: Vec<Built>) -> Result<(), BuildError> {
+        for b in batch {
+            let m = b.made(&self.drives[di], self.cfg);
+            self.push(di, m)?;
+        }
+        Ok(())
+    }
 }
 
 /// One drive's samples: a producer thread reads and assembles batches, rayon makes them, and
@@ -370,7 +368,7 @@ fn make_drive(
     items: &[Planned],
     train: bool,
     rows: bool,
-    wtx: &std::sync::mpsc::SyncSender<(usize, Vec<Made>)>,
+    wtx: &std::sync::mpsc::SyncSender<(usize, Vec<Built>)>,
 ) -> Result<bool, BuildError> {
     std::thread::scope(|inner| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Vec<Job>, BuildError>>(1);
@@ -381,7 +379,7 @@ fn make_drive(
         });
         for batch in rx {
             let jobs = batch?;
-            let made: Result<Vec<Made>, BuildError> = jobs
+            let made: Result<Vec<Built>, BuildError> = jobs
                 .par_iter()
                 .map(|j| make(j, ctx, cfg, train, rows))
                 .collect();
@@ -394,34 +392,33 @@ fn make_drive(
     })
 }
 
-pub(super) fn write_all(
-    req: &BuildRequest,
+/// The write pass over every planned sample into `sink`; returns the sink and the samples'
+/// camera − LiDAR times.
+pub(super) fn write_all<S: Sink>(
+    progress: bool,
+    format: FormatSet,
     cfg: &DatasetConfig,
     ctxs: &[DriveCtx],
     plan: &[Planned],
-    tmp: &Path,
-) -> Result<Written, BuildError> {
-    let bar = if req.progress {
-        indicatif::ProgressBar::new(plan.len() as u64).with_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} build-dataset [{bar:30}] {pos}/{len} samples {per_sec} eta {eta}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        )
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let target = (cfg.shards.target_mb * 1e6) as u64;
+    mut sink: S,
+) -> Result<(S, Vec<i64>), BuildError> {
+    let bar = progress_bar(progress, plan.len() as u64, "build-dataset");
     let mut skews = Vec::new();
     // Three stages run at once: a producer thread per drive reads frames and assembles scans,
     // the rayon workers turn a batch into samples, and a writer thread appends the previous
-    // batch to the shards (tar, Parquet, sha256) in sample order, so the output does not
+    // batch to the sink (tar, Parquet, sha256) in sample order, so the output does not
     // depend on the thread count.
-    let (splits, channels, range_shape) = std::thread::scope(|scope| {
-        let (wtx, wrx) = std::sync::mpsc::sync_channel::<(usize, Vec<Made>)>(1);
+    let sink = std::thread::scope(|scope| {
+        let (wtx, wrx) = std::sync::mpsc::sync_channel::<(usize, Vec<Built>)>(1);
         let bar_w = bar.clone();
-        let writer = scope.spawn(move || write_batches(wrx, ctxs, cfg, req, tmp, target, &bar_w));
+        let writer = scope.spawn(move || -> Result<S, BuildError> {
+            for (di, batch) in wrx {
+                let n = batch.len() as u64;
+                sink.take(di, batch)?;
+                bar_w.inc(n);
+            }
+            Ok(sink)
+        });
         let mut failed: Option<BuildError> = None;
         let mut start = 0;
         'drives: while start < plan.len() {
@@ -430,7 +427,7 @@ pub(super) fn write_all(
             let ctx = &ctxs[di];
             let items = &plan[start..end];
             let train = ctx.split == cfg.splits.train;
-            let rows = req.format.needs_row();
+            let rows = format.needs_row();
             let r = make_drive(di, ctx, cfg, items, train, rows, &wtx);
             match r {
                 Ok(true) => {}
@@ -450,30 +447,6 @@ pub(super) fn write_all(
             (None, w) => w,
         }
     })?;
-    let mut channels = channels;
-    let mut all = Vec::new();
-    for (_, mut s) in splits {
-        s.close()?;
-        all.extend(s.done);
-    }
     bar.finish_and_clear();
-    let mut names = Vec::new();
-    if cfg.inputs.contains(&Input::Camera) {
-        names.extend(["rgb_r", "rgb_g", "rgb_b"].map(String::from));
-    }
-    if cfg.inputs.contains(&Input::Range) {
-        names.push("range".into());
-        if cfg.lidar.intensity {
-            names.push("intensity".into());
-        }
-    }
-    if channels.is_empty() {
-        channels = vec![Moments::default(); names.len()];
-    }
-    Ok(Written {
-        shards: all,
-        channels: names.into_iter().zip(channels).collect(),
-        skews,
-        range_shape,
-    })
+    Ok((sink, skews))
 }
