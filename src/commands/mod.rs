@@ -9,6 +9,7 @@ mod ingest;
 mod lidar;
 mod odometry;
 mod release;
+mod scale;
 mod simulate;
 mod term;
 mod verify;
@@ -36,6 +37,11 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Decode Velodyne packets into scans, points and range images, to look at what a dataset will contain.
     Lidar(lidar::LidarArgs),
+    /// Split a pipeline over many drives into work units for Ray, Slurm or Kubernetes (PLAN.json).
+    Plan(scale::PlanArgs),
+    /// Run one work unit of a plan (skipped when already done with the same inputs).
+    #[command(name = "run-unit")]
+    RunUnit(scale::RunUnitArgs),
 }
 
 /// Runs one command; the result is the process exit code (see `ugvdata::exit`).
@@ -50,5 +56,7 @@ pub fn run(cmd: Command) -> anyhow::Result<i32> {
         Command::Simulate(a) => simulate::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Lidar(a) => lidar::run(a),
+        Command::Plan(a) => scale::run_plan(a),
+        Command::RunUnit(a) => scale::run_unit(a),
     }
 }

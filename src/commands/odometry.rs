@@ -21,7 +21,9 @@ ugvdata evaluate-odometry --est est.tum --ref gt.tum                      # RPE 
 ugvdata evaluate-odometry --est vo.tum --ref gt.tum --delta 1 --delta-unit frames --align se3 --json\n  \
 ugvdata evaluate-odometry --est 00_est.txt --ref 00_gt.txt --format kitti   # + KITTI segment drift\n  \
 ugvdata evaluate-odometry --est big_est.tum --ref big_gt.tum --stream always # two passes, flat memory\n  \
-ugvdata evaluate-odometry --pipeline pipelines/campus-odometry.toml --drives drives/a@training drives/b@unseen \\\n      --labels sim/a/regions.geojson --out reports/easf\n\n\
+ugvdata evaluate-odometry --pipeline pipelines/campus-odometry.toml --drives drives/a@training drives/b@unseen \\\n      --labels sim/a/regions.geojson --out reports/easf\n  \
+ugvdata evaluate-odometry --pipeline P --part --drives drives/a --out parts/a   # work units (docs/scale.md)\n  \
+ugvdata evaluate-odometry --pipeline P --merge parts/a parts/b --out reports/easf\n\n\
 Metrics follow evo's definitions (association by nearest stamp within --t-max-diff, RPE \
 E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j) unaligned, APE after optional Umeyama alignment) and agree \
 with evo 1.38.1 to rounding; deltas in seconds pair poses Δt apart as in Burgard et al. 2009. \
@@ -76,7 +78,7 @@ pub struct OdoArgs {
     #[arg(long, value_parser = ["auto", "always", "never"], default_value = "auto")]
     stream: String,
     /// Pipeline config with an [odometry] section (drive form).
-    #[arg(long, requires = "drives")]
+    #[arg(long)]
     pipeline: Option<PathBuf>,
     /// Drive stores, optionally tagged with a route: DIR@ROUTE (drive form).
     #[arg(long, num_args = 1.., requires = "pipeline")]
@@ -93,6 +95,13 @@ pub struct OdoArgs {
     /// Classifier predictions CSV (time_s,class[,confidence[,drive]]) instead of --labels.
     #[arg(long, conflicts_with = "labels")]
     predictions: Option<PathBuf>,
+    /// Write a part (the map step: each drive's results, no report) for --drives.
+    #[arg(long, requires = "drives")]
+    part: bool,
+    /// Merge parts (the reduce step) into the report at --out; drives are listed in the
+    /// parts' order, as a single run lists them in --drives order.
+    #[arg(long, num_args = 1.., value_name = "PART", conflicts_with_all = ["drives", "labels", "predictions"], requires = "pipeline")]
+    merge: Vec<PathBuf>,
     /// Print a machine-readable JSON summary.
     #[arg(long)]
     json: bool,
@@ -193,6 +202,29 @@ fn drive(a: &OdoArgs, rule: PairRule) -> anyhow::Result<i32> {
             "give either --est FILE --ref FILE, or --pipeline FILE --drives DIR... --out DIR"
         );
     };
+    // Without --delta the pipeline config's [odometry] pairing applies.
+    let rule = a.delta.map(|_| rule);
+    if !a.merge.is_empty() {
+        let req = odometry::part::MergeRequest {
+            pipeline,
+            parts: a.merge.clone(),
+            out: out.clone(),
+            rule,
+            t_max_diff: a.t_max_diff,
+            force: a.force,
+        };
+        let r = odometry::part::merge(&req)
+            .with_context(|| format!("merging odometry parts into {}", out.display()))?;
+        if a.json {
+            print_json(&r.summary)?;
+        } else {
+            print_out(&r.text)?;
+        }
+        return Ok(exit::OK);
+    }
+    if a.drives.is_empty() {
+        anyhow::bail!("--pipeline needs --drives DIR... (or --merge PART...)");
+    }
     let req = odometry::drive::Request {
         pipeline,
         drives: a
@@ -203,11 +235,20 @@ fn drive(a: &OdoArgs, rule: PairRule) -> anyhow::Result<i32> {
         out: out.clone(),
         labels: a.labels.clone(),
         predictions: a.predictions.clone(),
-        // Without --delta the pipeline config's [odometry] pairing applies.
-        rule: a.delta.map(|_| rule),
+        rule,
         t_max_diff: a.t_max_diff,
         force: a.force,
     };
+    if a.part {
+        let o = odometry::part::evaluate_part(&req)
+            .with_context(|| format!("evaluating odometry part {}", out.display()))?;
+        if a.json {
+            print_json(&o)?;
+        } else {
+            print_out(&format!("{}: part with drives {}\n", o.out, o.drives.join(", ")))?;
+        }
+        return Ok(exit::OK);
+    }
     let r = odometry::drive::evaluate(&req)
         .with_context(|| format!("evaluating odometry into {}", out.display()))?;
     if a.json {

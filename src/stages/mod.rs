@@ -7,4 +7,5 @@ pub mod ingest;
 pub mod lidar;
 pub mod odometry;
 pub mod release;
+pub mod scale;
 pub mod simulate;

@@ -219,3 +219,62 @@ fn damaged_or_mismatched_parts_are_refused_and_nothing_is_published() {
     merge(&r, &[&pa, &pb], &out, &[]).expect_code(0);
     assert!(out.join("manifest.json").exists());
 }
+
+fn campus_odometry() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml")
+}
+
+/// A simulated campus drive with odometry and ground truth only, ingested.
+fn campus_store(root: &Path, tag: &str, route: &str, seed: &str) -> PathBuf {
+    let sim = root.join(format!("sim-{tag}"));
+    ugv!["simulate", "--world", "campus", "--route", route, "--seconds", "30", "--seed", seed, "--odometry-only", "--out", sim].ok();
+    let store = root.join(tag);
+    ugv!["ingest", sim.join("drive.bag"), "--pipeline", campus_odometry(), "--out", store].ok();
+    store
+}
+
+#[test]
+fn merged_odometry_parts_equal_the_single_report() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path();
+    let a = campus_store(root, "a", "training", "61");
+    let b = campus_store(root, "b", "unseen", "62");
+    let c = campus_store(root, "c", "training", "63");
+    let labels = root.join("sim-a/regions.geojson");
+    let p = campus_odometry();
+    let single = root.join("single");
+    let b_tag = format!("{}@unseen", b.display());
+    ugv!["evaluate-odometry", "--pipeline", &p, "--drives", &a, &b_tag, &c, "--labels", &labels, "--out", &single].ok();
+    let part = |name: &str, drives: &[&dyn AsRef<std::ffi::OsStr>]| {
+        let out = root.join(name);
+        ugv!["evaluate-odometry", "--pipeline", &p, "--part", "--labels", &labels, "--out", &out]
+            .arg("--drives")
+            .args(drives.iter().map(|d| d.as_ref()))
+            .ok();
+        out
+    };
+    let pa = part("pa", &[&a, &b_tag]);
+    let pc = part("pc", &[&c]);
+    let merged = root.join("merged");
+    ugv!["evaluate-odometry", "--pipeline", &p, "--merge", &pa, &pc, "--out", &merged].ok();
+    // report.json (route tables pooled over drives), report.md, every plot and TUM file.
+    assert_eq!(tree(&merged), tree(&single));
+    let rep = read_json(merged.join("report.json"));
+    assert_eq!(rep["routes"].as_array().unwrap().len(), 2, "{rep}");
+
+    // Another pairing than the parts' is refused, naming it.
+    let e = ugv!["evaluate-odometry", "--pipeline", &p, "--merge", &pa, &pc, "--out", root.join("x"), "--delta", "5"].code(1);
+    assert!(e.stderr.contains("pairing"), "{}", e.stderr);
+    // A damaged results file is refused, and nothing is published.
+    let rf = pc.join("results.msgpack");
+    let mut bytes = std::fs::read(&rf).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 1;
+    std::fs::write(&rf, bytes).unwrap();
+    let e = ugv!["evaluate-odometry", "--pipeline", &p, "--merge", &pa, &pc, "--out", root.join("y")].code(1);
+    assert!(e.stderr.contains("results.msgpack") && e.stderr.contains("sha256"), "{}", e.stderr);
+    assert!(!root.join("y").exists());
+    // The same drive twice.
+    let e = ugv!["evaluate-odometry", "--pipeline", &p, "--merge", &pa, &pa, "--out", root.join("z")].code(1);
+    assert!(e.stderr.contains("is in two parts"), "{}", e.stderr);
+}

@@ -239,49 +239,116 @@ fn drive_name(dir: &Path) -> String {
         .unwrap_or_else(|| "drive".into())
 }
 
-/// Evaluates every drive and writes the report directory.
-pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
-    let pipeline = PipelineConfig::load(&req.pipeline)?;
+/// What an evaluation needs besides its drives: the config, the RPE pairing, the
+/// association and the label file.
+pub(super) struct Setup {
+    pub(super) cfg: OdometryConfig,
+    pub(super) rule: PairRule,
+    pub(super) t_max_diff: f64,
+    pub(super) sync: SyncMethod,
+    pub(super) label_file: Option<PathBuf>,
+}
+
+/// Reads the pipeline's `[odometry]` section and resolves the pairing and label file.
+pub(super) fn setup(
+    pipeline_path: &Path,
+    labels: Option<&Path>,
+    rule: Option<PairRule>,
+    t_max_diff: f64,
+) -> Result<Setup, OdometryError> {
+    let pipeline = PipelineConfig::load(pipeline_path)?;
     let cfg = OdometryConfig::from_value(pipeline.other.get("odometry"))
-        .map_err(|e| OdometryError::Config(format!("{}: {e}", req.pipeline.display())))?;
-    let rule = req.rule.unwrap_or_else(|| cfg.pair_rule());
-    let t_max_diff = if req.rule.is_some() {
-        req.t_max_diff
+        .map_err(|e| OdometryError::Config(format!("{}: {e}", pipeline_path.display())))?;
+    let t_max_diff = if rule.is_some() {
+        t_max_diff
     } else {
         cfg.t_max_diff_ms / 1000.0
     };
+    let rule = rule.unwrap_or_else(|| cfg.pair_rule());
     let sync = if cfg.association == "interpolate" {
         SyncMethod::Interpolate
     } else {
         SyncMethod::Nearest
     };
-    let label_file = label_path(
-        req.labels.as_deref(),
-        cfg.environment.path.as_deref(),
-        &req.pipeline,
-    );
+    let label_file = label_path(labels, cfg.environment.path.as_deref(), pipeline_path);
+    Ok(Setup {
+        cfg,
+        rule,
+        t_max_diff,
+        sync,
+        label_file,
+    })
+}
+
+/// Evaluates each drive of `req` (in the order given).
+pub(super) fn evaluate_drives(
+    req: &Request,
+    s: &Setup,
+) -> Result<Vec<DriveResult>, OdometryError> {
+    req.drives
+        .iter()
+        .map(|spec| {
+            evaluate_drive(
+                spec,
+                &s.cfg,
+                &s.rule,
+                s.t_max_diff,
+                s.sync,
+                s.label_file.as_deref(),
+                req.predictions.as_deref(),
+            )
+        })
+        .collect()
+}
+
+/// The inputs `--force` must never replace.
+pub(super) fn inputs_of(req: &Request, s: &Setup) -> Vec<PathBuf> {
+    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
+    inputs.push(req.pipeline.clone());
+    inputs.extend(s.label_file.clone());
+    inputs.extend(req.predictions.clone());
+    inputs
+}
+
+/// Evaluates every drive and writes the report directory.
+pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
+    let s = setup(&req.pipeline, req.labels.as_deref(), req.rule, req.t_max_diff)?;
     if req.drives.is_empty() {
         return Err(OdometryError::Config(
             "no drives given (--drives DIR[@ROUTE]...)".into(),
         ));
     }
-    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
-    inputs.push(req.pipeline.clone());
-    inputs.extend(label_file.clone());
-    inputs.extend(req.predictions.clone());
-    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
-    let mut results = Vec::new();
-    for spec in &req.drives {
-        results.push(evaluate_drive(
-            spec,
-            &cfg,
-            &rule,
-            t_max_diff,
-            sync,
-            label_file.as_deref(),
-            req.predictions.as_deref(),
-        )?);
-    }
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs_of(req, &s))?;
+    let results = evaluate_drives(req, &s)?;
+    let names = ReportNames {
+        pipeline: req.pipeline.display().to_string(),
+        labels: s.label_file.as_ref().map(|p| p.display().to_string()),
+        predictions: req.predictions.as_ref().map(|p| p.display().to_string()),
+    };
+    write_report(staging, &results, &s, &names, &req.out)
+}
+
+/// The paths a report names as its inputs (as given, so a merge names what a single run does).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct ReportNames {
+    /// The pipeline file.
+    pub pipeline: String,
+    /// The label file, when one was used.
+    pub labels: Option<String>,
+    /// The predictions CSV, when one was used.
+    pub predictions: Option<String>,
+}
+
+/// Writes the report directory for `results`: TUM files, plots, autolabels, report.json and
+/// report.md; then publishes it.
+pub(super) fn write_report(
+    staging: Staging,
+    results: &[DriveResult],
+    s: &Setup,
+    names: &ReportNames,
+    out: &Path,
+) -> Result<Outcome, OdometryError> {
+    let (cfg, rule) = (&s.cfg, &s.rule);
     let tmp = staging.dir().to_path_buf();
     let w = |p: &Path, data: &[u8]| {
         std::fs::write(p, data).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
@@ -291,7 +358,7 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
     mk(&tmp.join("trajectories"))?;
     mk(&tmp.join("plots"))?;
     let mut files = Vec::new();
-    for d in &results {
+    for d in results {
         let dir = tmp.join("trajectories").join(&d.name);
         mk(&dir)?;
         w(&dir.join("ground_truth.tum"), tum_of(&d.gt).as_bytes())?;
@@ -304,9 +371,9 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
             files.push(format!("trajectories/{}/{}.tum", d.name, m.method));
         }
         for (stem, plot) in [
-            ("rpe", super::plot::error_over_time(d, &rule)),
+            ("rpe", super::plot::error_over_time(d, rule)),
             ("trajectories", super::plot::top_view(d)),
-            ("rpe-summary", super::plot::rpe_summary(d, &rule)),
+            ("rpe-summary", super::plot::rpe_summary(d, rule)),
         ] {
             let base = format!("plots/{}-{stem}", d.name);
             w(&tmp.join(format!("{base}.svg")), plot.svg().as_bytes())?;
@@ -332,25 +399,16 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
         w(&tmp.join("autolabels.csv"), s.as_bytes())?;
         files.push("autolabels.csv".into());
     }
-    let summary = report::summary(
-        &results,
-        &cfg,
-        &rule,
-        t_max_diff,
-        &req.pipeline,
-        label_file.as_deref(),
-        req.predictions.as_deref(),
-        &files,
-    );
+    let summary = report::summary(results, cfg, rule, s.t_max_diff, names, &files);
     w(
         &tmp.join("report.json"),
         (serde_json::to_string_pretty(&summary).expect("json") + "\n").as_bytes(),
     )?;
-    let md = report::markdown(&results, &summary);
+    let md = report::markdown(results, &summary);
     w(&tmp.join("report.md"), md.as_bytes())?;
     staging.publish()?;
     Ok(Outcome {
-        text: report::text(&results, &req.out),
+        text: report::text(results, out),
         summary,
     })
 }

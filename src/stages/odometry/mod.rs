@@ -6,6 +6,7 @@
 pub use crate::config::odometry as config;
 pub mod drive;
 pub mod methods;
+pub mod part;
 pub mod plot;
 pub mod quality;
 pub mod report;

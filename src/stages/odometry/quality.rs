@@ -14,7 +14,7 @@ use crate::shared::scans::ScanSource;
 use crate::store::reader::Drive;
 
 /// Distribution of one side's minimum distances.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Side {
     /// Scans with a wall point on this side.
     pub scans: usize,
@@ -29,7 +29,7 @@ pub struct Side {
 }
 
 /// Scores for one direction of travel.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Direction {
     /// Scans evaluated.
     pub scans: usize,

@@ -62,15 +62,12 @@ fn route_classes(
 }
 
 /// The JSON summary.
-#[allow(clippy::too_many_arguments)]
 pub fn summary(
     results: &[DriveResult],
     cfg: &OdometryConfig,
     rule: &PairRule,
     t_max_diff: f64,
-    pipeline: &Path,
-    labels: Option<&Path>,
-    predictions: Option<&Path>,
+    names: &super::drive::ReportNames,
     files: &[String],
 ) -> Value {
     let classes = &cfg.environment.classes;
@@ -109,9 +106,9 @@ pub fn summary(
     json!({
         "schema": SCHEMA,
         "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
-        "pipeline": pipeline.display().to_string(),
-        "labels": labels.map(|p| p.display().to_string()),
-        "predictions": predictions.map(|p| p.display().to_string()),
+        "pipeline": names.pipeline,
+        "labels": names.labels,
+        "predictions": names.predictions,
         "metric": {
             "delta": rule.delta,
             "delta_unit": rule.unit.name(),

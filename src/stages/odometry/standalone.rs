@@ -46,7 +46,7 @@ pub struct Request {
 }
 
 /// Translation and rotation statistics of the RPE.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RpeStats {
     /// Translation error (m).
     pub trans_m: Stats,
@@ -55,7 +55,7 @@ pub struct RpeStats {
 }
 
 /// Translation statistics of the APE.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ApeStats {
     /// Position error (m).
     pub trans_m: Stats,

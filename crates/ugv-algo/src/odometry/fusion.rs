@@ -82,7 +82,7 @@ pub enum FusionError {
 }
 
 /// Per-sensor counts of what happened to its measurements.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SensorCounts {
     /// Updates applied.
     pub used: usize,

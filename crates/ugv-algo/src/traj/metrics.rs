@@ -280,7 +280,7 @@ pub fn ape_translation(
 }
 
 /// Summary statistics of an error vector (numpy's definitions; `std` is the population one).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Stats {
     /// √(mean of squares).
     pub rmse: f64,

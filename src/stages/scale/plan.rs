@@ -1,0 +1,299 @@
+//! `ugvdata plan`: the work units of a pipeline over many drives, as `PLAN.json`.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::{Plan, ScaleError, Stage, Unit, PLAN_SCHEMA};
+use crate::config::PipelineConfig;
+use crate::shared::DriveSpec;
+
+/// What to plan.
+#[derive(Debug, Clone)]
+pub struct PlanRequest {
+    /// The pipeline file.
+    pub pipeline: PathBuf,
+    /// Raw drives: a directory of one recording's logs each (ingested first).
+    pub raw: Vec<DriveSpec>,
+    /// Drive stores already ingested.
+    pub drives: Vec<DriveSpec>,
+    /// The shared work directory.
+    pub work: PathBuf,
+    /// Where to write the plan.
+    pub out: PathBuf,
+    /// Environment labels for the dataset and odometry parts.
+    pub labels: Option<PathBuf>,
+    /// Drives per dataset / odometry part.
+    pub drives_per_part: usize,
+    /// CPUs per unit (build-dataset units get as many threads).
+    pub cpus: usize,
+    /// `--format` for the dataset units.
+    pub format: Option<String>,
+}
+
+/// The `--json` summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanOutcome {
+    /// The plan file.
+    pub plan: String,
+    /// Units per stage.
+    pub stages: Vec<(String, usize)>,
+    /// Units in all.
+    pub units: usize,
+    /// The dataset directory the merge writes, when the pipeline has `[dataset]`.
+    pub dataset: Option<String>,
+    /// The report directory the odometry merge writes, when the pipeline has `[odometry]`.
+    pub report: Option<String>,
+}
+
+/// Extensions of the log files a raw drive directory contributes (others, such as TUM or
+/// GeoJSON files beside them, are not logs).
+const LOG_EXTENSIONS: &[&str] = &["bag", "mcap", "db3", "pcap", "pcapng"];
+
+fn abs(p: &Path) -> Result<PathBuf, ScaleError> {
+    std::path::absolute(p).map_err(|e| ScaleError::Io(p.to_path_buf(), e))
+}
+
+/// A raw drive's logs: files with a log extension, and rosbag2 directories.
+fn logs_of(dir: &Path) -> Result<Vec<PathBuf>, ScaleError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| ScaleError::Io(dir.to_path_buf(), e))?;
+    let mut out = Vec::new();
+    for e in rd {
+        let p = e.map_err(|e| ScaleError::Io(dir.to_path_buf(), e))?.path();
+        let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if (p.is_file() && LOG_EXTENSIONS.contains(&ext)) || p.join("metadata.yaml").is_file() {
+            out.push(abs(&p)?);
+        }
+    }
+    out.sort();
+    if out.is_empty() {
+        return Err(ScaleError::Plan(format!(
+            "{}: no logs in this raw drive directory (expected files ending in {} or rosbag2 directories)",
+            dir.display(),
+            LOG_EXTENSIONS.join(", ")
+        )));
+    }
+    Ok(out)
+}
+
+/// A directory name as a unit id and store name (letters, digits, `_`, `-`).
+fn id_safe(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn name_of(dir: &Path) -> Result<String, ScaleError> {
+    abs(dir)?
+        .file_name()
+        .map(|n| id_safe(&n.to_string_lossy()))
+        .ok_or_else(|| ScaleError::Plan(format!("{}: a drive needs a directory name", dir.display())))
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// A drive store the map units read: its directory, route tag, and the unit that makes it.
+struct Store {
+    name: String,
+    dir: PathBuf,
+    route: Option<String>,
+    made_by: Option<String>,
+}
+
+impl Store {
+    fn arg(&self) -> String {
+        match &self.route {
+            Some(r) => format!("{}@{r}", self.dir.display()),
+            None => s(&self.dir),
+        }
+    }
+}
+
+/// Makes the plan.
+pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
+    let pipeline = abs(&req.pipeline)?;
+    let cfg = PipelineConfig::load(&pipeline)?;
+    let work = abs(&req.work)?;
+    let cpus = req.cpus.max(1);
+    let per_part = req.drives_per_part.max(1);
+    let labels = req.labels.as_deref().map(abs).transpose()?;
+    if req.raw.is_empty() && req.drives.is_empty() {
+        return Err(ScaleError::Plan("nothing to plan: give --raw DIR... or --drives DIR...".into()));
+    }
+    let has_dataset = cfg.other.get("dataset").is_some();
+    // Only a section that names sensors replays odometry (the corridor recipe's [odometry]
+    // holds only its driving-quality settings).
+    let has_odometry = cfg
+        .other
+        .get("odometry")
+        .and_then(|o| o.get("sensors"))
+        .is_some();
+    let mut units = Vec::new();
+    let mut stages = Vec::new();
+    let mut stores = Vec::new();
+    let mut ingest_ids = Vec::new();
+    for spec in &req.raw {
+        let name = name_of(&spec.dir)?;
+        let logs = logs_of(&spec.dir)?;
+        let out = work.join("drives").join(&name);
+        let id = format!("ingest-{name}");
+        let mut args = vec!["ingest".to_string()];
+        args.extend(logs.iter().map(|p| s(p)));
+        args.extend(["--pipeline".into(), s(&pipeline), "--out".into(), s(&out), "--force".into(), "--json".into()]);
+        units.push(Unit {
+            id: id.clone(),
+            kind: "ingest".into(),
+            stage: "ingest".into(),
+            args,
+            inputs: [logs, vec![pipeline.clone()]].concat(),
+            outputs: vec![out.clone()],
+            after: vec![],
+            num_cpus: cpus,
+        });
+        ingest_ids.push(id.clone());
+        stores.push(Store {
+            name,
+            dir: out,
+            route: spec.route.clone(),
+            made_by: Some(id),
+        });
+    }
+    for spec in &req.drives {
+        stores.push(Store {
+            name: name_of(&spec.dir)?,
+            dir: abs(&spec.dir)?,
+            route: spec.route.clone(),
+            made_by: None,
+        });
+    }
+    let mut names: Vec<&str> = stores.iter().map(|s| s.name.as_str()).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ScaleError::Plan(format!(
+            "two drives are named `{}`: the stores and sample keys would collide; rename one directory",
+            w[0]
+        )));
+    }
+    if !ingest_ids.is_empty() {
+        stages.push(Stage {
+            name: "ingest".into(),
+            units: ingest_ids,
+        });
+    }
+    let mut map_ids = Vec::new();
+    let mut reduce_ids = Vec::new();
+    let groups: Vec<&[Store]> = stores.chunks(per_part).collect();
+    let labels_args: Vec<String> = labels
+        .iter()
+        .flat_map(|l| ["--labels".to_string(), s(l)])
+        .collect();
+    let external = |g: &[Store]| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = g.iter().filter(|s| s.made_by.is_none()).map(|s| s.dir.clone()).collect();
+        v.push(pipeline.clone());
+        v.extend(labels.clone());
+        v
+    };
+    let after = |g: &[Store]| -> Vec<String> { g.iter().filter_map(|s| s.made_by.clone()).collect() };
+    let mut dataset_out = None;
+    if has_dataset {
+        let mut parts = Vec::new();
+        let mut part_ids = Vec::new();
+        for g in &groups {
+            let id = format!("dataset-part-{}", g[0].name);
+            let out = work.join("parts").join("dataset").join(&g[0].name);
+            let mut args: Vec<String> = vec!["build-dataset".into(), "--pipeline".into(), s(&pipeline), "--part".into(), "--drives".into()];
+            args.extend(g.iter().map(Store::arg));
+            args.extend(["--out".into(), s(&out), "--threads".into(), cpus.to_string(), "--force".into(), "--json".into()]);
+            args.extend(labels_args.clone());
+            if let Some(f) = &req.format {
+                args.extend(["--format".into(), f.clone()]);
+            }
+            units.push(Unit { id: id.clone(), kind: "dataset-part".into(), stage: "map".into(), args, inputs: external(g), outputs: vec![out.clone()], after: after(g), num_cpus: cpus });
+            parts.push(out);
+            map_ids.push(id.clone());
+            part_ids.push(id);
+        }
+        let out = work.join("dataset");
+        let mut args: Vec<String> = vec!["build-dataset".into(), "--pipeline".into(), s(&pipeline), "--merge".into()];
+        args.extend(parts.iter().map(|p| s(p)));
+        args.extend(["--out".into(), s(&out), "--threads".into(), cpus.to_string(), "--force".into(), "--json".into()]);
+        units.push(Unit { id: "dataset-merge".into(), kind: "dataset-merge".into(), stage: "reduce".into(), args, inputs: vec![pipeline.clone()], outputs: vec![out.clone()], after: part_ids, num_cpus: cpus });
+        reduce_ids.push("dataset-merge".to_string());
+        dataset_out = Some(s(&out));
+    }
+    let mut report_out = None;
+    if has_odometry {
+        let mut parts = Vec::new();
+        let mut part_ids = Vec::new();
+        for g in &groups {
+            let id = format!("odometry-part-{}", g[0].name);
+            let out = work.join("parts").join("odometry").join(&g[0].name);
+            let mut args: Vec<String> = vec!["evaluate-odometry".into(), "--pipeline".into(), s(&pipeline), "--part".into(), "--drives".into()];
+            args.extend(g.iter().map(Store::arg));
+            args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
+            args.extend(labels_args.clone());
+            units.push(Unit { id: id.clone(), kind: "odometry-part".into(), stage: "map".into(), args, inputs: external(g), outputs: vec![out.clone()], after: after(g), num_cpus: 1 });
+            parts.push(out);
+            map_ids.push(id.clone());
+            part_ids.push(id);
+        }
+        let out = work.join("odometry");
+        let mut args: Vec<String> = vec!["evaluate-odometry".into(), "--pipeline".into(), s(&pipeline), "--merge".into()];
+        args.extend(parts.iter().map(|p| s(p)));
+        args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
+        units.push(Unit { id: "odometry-merge".into(), kind: "odometry-merge".into(), stage: "reduce".into(), args, inputs: vec![pipeline.clone()], outputs: vec![out.clone()], after: part_ids, num_cpus: 1 });
+        reduce_ids.push("odometry-merge".to_string());
+        report_out = Some(s(&out));
+    }
+    if map_ids.is_empty() {
+        return Err(ScaleError::Plan(format!(
+            "{}: neither a [dataset] section nor an [odometry] section with sensors: nothing to do after ingest",
+            pipeline.display()
+        )));
+    }
+    stages.push(Stage { name: "map".into(), units: map_ids });
+    stages.push(Stage { name: "reduce".into(), units: reduce_ids });
+    let plan = Plan {
+        schema: PLAN_SCHEMA.into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        work,
+        pipeline,
+        stages,
+        units,
+    };
+    let outcome = PlanOutcome {
+        plan: s(&req.out),
+        stages: plan.stages.iter().map(|st| (st.name.clone(), st.units.len())).collect(),
+        units: plan.units.len(),
+        dataset: dataset_out,
+        report: report_out,
+    };
+    write_plan(&req.out, &plan)?;
+    Ok((plan, outcome))
+}
+
+/// Writes the plan through a temporary file renamed into place (a reader never sees half).
+fn write_plan(out: &Path, plan: &Plan) -> Result<(), ScaleError> {
+    if out.is_dir() {
+        return Err(ScaleError::Plan(format!("{}: is a directory; --out names the plan file", out.display())));
+    }
+    if out.exists() {
+        // Only an earlier plan is replaced.
+        let old = Plan::read(out);
+        if !matches!(&old, Ok(_)) && !matches!(&old, Err(ScaleError::Plan(m)) if m.contains("written by ugvdata")) {
+            return Err(ScaleError::Plan(format!("{}: exists and is not a plan; not replaced", out.display())));
+        }
+    }
+    let tmp = out.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(plan).expect("plan json") + "\n";
+    std::fs::write(&tmp, text).map_err(|e| ScaleError::Io(tmp.clone(), e))?;
+    std::fs::rename(&tmp, out).map_err(|e| ScaleError::Io(out.to_path_buf(), e))
+}
