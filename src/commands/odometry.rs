@@ -245,7 +245,11 @@ fn drive(a: &OdoArgs, rule: PairRule) -> anyhow::Result<i32> {
         if a.json {
             print_json(&o)?;
         } else {
-            print_out(&format!("{}: part with drives {}\n", o.out, o.drives.join(", ")))?;
+            print_out(&format!(
+                "{}: part with drives {}\n",
+                o.out,
+                o.drives.join(", ")
+            ))?;
         }
         return Ok(exit::OK);
     }

@@ -142,10 +142,15 @@ pub fn run_unit(a: RunUnitArgs) -> anyhow::Result<i32> {
         }
         (None, None) => anyhow::bail!("give --unit ID or --stage NAME [--index I]"),
     };
-    let r = unit::run_unit(&a.plan, &sel).with_context(|| format!("running a unit of {}", a.plan.display()))?;
+    let r = unit::run_unit(&a.plan, &sel)
+        .with_context(|| format!("running a unit of {}", a.plan.display()))?;
     let line = serde_json::to_string(&r)?;
     print_out(&format!("{line}\n"))?;
-    Ok(if r.status == "failed" { exit::ERROR } else { exit::OK })
+    Ok(if r.status == "failed" {
+        exit::ERROR
+    } else {
+        exit::OK
+    })
 }
 
 /// The array index an engine gives a task.

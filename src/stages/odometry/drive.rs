@@ -281,10 +281,7 @@ pub(super) fn setup(
 }
 
 /// Evaluates each drive of `req` (in the order given).
-pub(super) fn evaluate_drives(
-    req: &Request,
-    s: &Setup,
-) -> Result<Vec<DriveResult>, OdometryError> {
+pub(super) fn evaluate_drives(req: &Request, s: &Setup) -> Result<Vec<DriveResult>, OdometryError> {
     req.drives
         .iter()
         .map(|spec| {
@@ -312,7 +309,12 @@ pub(super) fn inputs_of(req: &Request, s: &Setup) -> Vec<PathBuf> {
 
 /// Evaluates every drive and writes the report directory.
 pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
-    let s = setup(&req.pipeline, req.labels.as_deref(), req.rule, req.t_max_diff)?;
+    let s = setup(
+        &req.pipeline,
+        req.labels.as_deref(),
+        req.rule,
+        req.t_max_diff,
+    )?;
     if req.drives.is_empty() {
         return Err(OdometryError::Config(
             "no drives given (--drives DIR[@ROUTE]...)".into(),

@@ -177,11 +177,7 @@ fn metric_of(rule: &PairRule, t_max_diff: f64) -> Value {
 }
 
 fn config_sha256(cfg: &super::config::OdometryConfig) -> String {
-    crate::hash::sha256_hex(
-        serde_json::to_string(cfg)
-            .expect("config json")
-            .as_bytes(),
-    )
+    crate::hash::sha256_hex(serde_json::to_string(cfg).expect("config json").as_bytes())
 }
 
 fn bad(path: &Path, detail: impl Into<String>) -> OdometryError {
@@ -204,7 +200,12 @@ pub struct PartOutcome {
 
 /// Evaluates `req`'s drives and writes their results as a part (no report).
 pub fn evaluate_part(req: &Request) -> Result<PartOutcome, OdometryError> {
-    let s = setup(&req.pipeline, req.labels.as_deref(), req.rule, req.t_max_diff)?;
+    let s = setup(
+        &req.pipeline,
+        req.labels.as_deref(),
+        req.rule,
+        req.t_max_diff,
+    )?;
     if req.drives.is_empty() {
         return Err(OdometryError::Config(
             "no drives given (--drives DIR[@ROUTE]...)".into(),
@@ -263,7 +264,10 @@ fn read_part(dir: &Path) -> Result<(PartManifest, Vec<DriveResult>), OdometryErr
     let m: PartManifest = serde_json::from_slice(&text)
         .map_err(|e| bad(&mp, format!("not an odometry part manifest: {e}")))?;
     if m.schema != PART_SCHEMA {
-        return Err(bad(&mp, format!("schema `{}`, expected `{PART_SCHEMA}`", m.schema)));
+        return Err(bad(
+            &mp,
+            format!("schema `{}`, expected `{PART_SCHEMA}`", m.schema),
+        ));
     }
     let rp = dir.join(RESULTS_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| OdometryError::Io(rp.clone(), e))?;
@@ -286,7 +290,9 @@ fn read_part(dir: &Path) -> Result<(PartManifest, Vec<DriveResult>), OdometryErr
 /// Merges parts into the report a single `evaluate-odometry` over their drives writes.
 pub fn merge(req: &MergeRequest) -> Result<Outcome, OdometryError> {
     if req.parts.is_empty() {
-        return Err(OdometryError::Config("no parts given (--merge PART...)".into()));
+        return Err(OdometryError::Config(
+            "no parts given (--merge PART...)".into(),
+        ));
     }
     // The label file is the parts' (named in part.json), not looked up again.
     let s = setup(&req.pipeline, None, req.rule, req.t_max_diff)?;
@@ -298,10 +304,23 @@ pub fn merge(req: &MergeRequest) -> Result<Outcome, OdometryError> {
         let (m, r) = read_part(dir)?;
         let mp = dir.join("part.json");
         if m.version != env!("CARGO_PKG_VERSION") {
-            return Err(bad(&mp, format!("made by ugvdata {}, this is {}", m.version, env!("CARGO_PKG_VERSION"))));
+            return Err(bad(
+                &mp,
+                format!(
+                    "made by ugvdata {}, this is {}",
+                    m.version,
+                    env!("CARGO_PKG_VERSION")
+                ),
+            ));
         }
         if m.config_sha256 != want_cfg {
-            return Err(bad(&mp, format!("evaluated with another [odometry] section than {}", req.pipeline.display())));
+            return Err(bad(
+                &mp,
+                format!(
+                    "evaluated with another [odometry] section than {}",
+                    req.pipeline.display()
+                ),
+            ));
         }
         if m.metric != want_metric {
             return Err(bad(&mp, format!("evaluated with the pairing {}, the merge has {want_metric}: pass the parts' --delta flags", m.metric)));

@@ -93,7 +93,9 @@ fn name_of(dir: &Path) -> Result<String, ScaleError> {
     abs(dir)?
         .file_name()
         .map(|n| id_safe(&n.to_string_lossy()))
-        .ok_or_else(|| ScaleError::Plan(format!("{}: a drive needs a directory name", dir.display())))
+        .ok_or_else(|| {
+            ScaleError::Plan(format!("{}: a drive needs a directory name", dir.display()))
+        })
 }
 
 fn s(p: &Path) -> String {
@@ -126,7 +128,9 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
     let per_part = req.drives_per_part.max(1);
     let labels = req.labels.as_deref().map(abs).transpose()?;
     if req.raw.is_empty() && req.drives.is_empty() {
-        return Err(ScaleError::Plan("nothing to plan: give --raw DIR... or --drives DIR...".into()));
+        return Err(ScaleError::Plan(
+            "nothing to plan: give --raw DIR... or --drives DIR...".into(),
+        ));
     }
     let has_dataset = cfg.other.get("dataset").is_some();
     // Only a section that names sensors replays odometry (the corridor recipe's [odometry]
@@ -147,7 +151,14 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
         let id = format!("ingest-{name}");
         let mut args = vec!["ingest".to_string()];
         args.extend(logs.iter().map(|p| s(p)));
-        args.extend(["--pipeline".into(), s(&pipeline), "--out".into(), s(&out), "--force".into(), "--json".into()]);
+        args.extend([
+            "--pipeline".into(),
+            s(&pipeline),
+            "--out".into(),
+            s(&out),
+            "--force".into(),
+            "--json".into(),
+        ]);
         units.push(Unit {
             id: id.clone(),
             kind: "ingest".into(),
@@ -196,12 +207,17 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
         .flat_map(|l| ["--labels".to_string(), s(l)])
         .collect();
     let external = |g: &[Store]| -> Vec<PathBuf> {
-        let mut v: Vec<PathBuf> = g.iter().filter(|s| s.made_by.is_none()).map(|s| s.dir.clone()).collect();
+        let mut v: Vec<PathBuf> = g
+            .iter()
+            .filter(|s| s.made_by.is_none())
+            .map(|s| s.dir.clone())
+            .collect();
         v.push(pipeline.clone());
         v.extend(labels.clone());
         v
     };
-    let after = |g: &[Store]| -> Vec<String> { g.iter().filter_map(|s| s.made_by.clone()).collect() };
+    let after =
+        |g: &[Store]| -> Vec<String> { g.iter().filter_map(|s| s.made_by.clone()).collect() };
     let mut dataset_out = None;
     if has_dataset {
         let mut parts = Vec::new();
@@ -209,23 +225,66 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
         for g in &groups {
             let id = format!("dataset-part-{}", g[0].name);
             let out = work.join("parts").join("dataset").join(&g[0].name);
-            let mut args: Vec<String> = vec!["build-dataset".into(), "--pipeline".into(), s(&pipeline), "--part".into(), "--drives".into()];
+            let mut args: Vec<String> = vec![
+                "build-dataset".into(),
+                "--pipeline".into(),
+                s(&pipeline),
+                "--part".into(),
+                "--drives".into(),
+            ];
             args.extend(g.iter().map(Store::arg));
-            args.extend(["--out".into(), s(&out), "--threads".into(), cpus.to_string(), "--force".into(), "--json".into()]);
+            args.extend([
+                "--out".into(),
+                s(&out),
+                "--threads".into(),
+                cpus.to_string(),
+                "--force".into(),
+                "--json".into(),
+            ]);
             args.extend(labels_args.clone());
             if let Some(f) = &req.format {
                 args.extend(["--format".into(), f.clone()]);
             }
-            units.push(Unit { id: id.clone(), kind: "dataset-part".into(), stage: "map".into(), args, inputs: external(g), outputs: vec![out.clone()], after: after(g), num_cpus: cpus });
+            units.push(Unit {
+                id: id.clone(),
+                kind: "dataset-part".into(),
+                stage: "map".into(),
+                args,
+                inputs: external(g),
+                outputs: vec![out.clone()],
+                after: after(g),
+                num_cpus: cpus,
+            });
             parts.push(out);
             map_ids.push(id.clone());
             part_ids.push(id);
         }
         let out = work.join("dataset");
-        let mut args: Vec<String> = vec!["build-dataset".into(), "--pipeline".into(), s(&pipeline), "--merge".into()];
+        let mut args: Vec<String> = vec![
+            "build-dataset".into(),
+            "--pipeline".into(),
+            s(&pipeline),
+            "--merge".into(),
+        ];
         args.extend(parts.iter().map(|p| s(p)));
-        args.extend(["--out".into(), s(&out), "--threads".into(), cpus.to_string(), "--force".into(), "--json".into()]);
-        units.push(Unit { id: "dataset-merge".into(), kind: "dataset-merge".into(), stage: "reduce".into(), args, inputs: vec![pipeline.clone()], outputs: vec![out.clone()], after: part_ids, num_cpus: cpus });
+        args.extend([
+            "--out".into(),
+            s(&out),
+            "--threads".into(),
+            cpus.to_string(),
+            "--force".into(),
+            "--json".into(),
+        ]);
+        units.push(Unit {
+            id: "dataset-merge".into(),
+            kind: "dataset-merge".into(),
+            stage: "reduce".into(),
+            args,
+            inputs: vec![pipeline.clone()],
+            outputs: vec![out.clone()],
+            after: part_ids,
+            num_cpus: cpus,
+        });
         reduce_ids.push("dataset-merge".to_string());
         dataset_out = Some(s(&out));
     }
@@ -236,20 +295,49 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
         for g in &groups {
             let id = format!("odometry-part-{}", g[0].name);
             let out = work.join("parts").join("odometry").join(&g[0].name);
-            let mut args: Vec<String> = vec!["evaluate-odometry".into(), "--pipeline".into(), s(&pipeline), "--part".into(), "--drives".into()];
+            let mut args: Vec<String> = vec![
+                "evaluate-odometry".into(),
+                "--pipeline".into(),
+                s(&pipeline),
+                "--part".into(),
+                "--drives".into(),
+            ];
             args.extend(g.iter().map(Store::arg));
             args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
             args.extend(labels_args.clone());
-            units.push(Unit { id: id.clone(), kind: "odometry-part".into(), stage: "map".into(), args, inputs: external(g), outputs: vec![out.clone()], after: after(g), num_cpus: 1 });
+            units.push(Unit {
+                id: id.clone(),
+                kind: "odometry-part".into(),
+                stage: "map".into(),
+                args,
+                inputs: external(g),
+                outputs: vec![out.clone()],
+                after: after(g),
+                num_cpus: 1,
+            });
             parts.push(out);
             map_ids.push(id.clone());
             part_ids.push(id);
         }
         let out = work.join("odometry");
-        let mut args: Vec<String> = vec!["evaluate-odometry".into(), "--pipeline".into(), s(&pipeline), "--merge".into()];
+        let mut args: Vec<String> = vec![
+            "evaluate-odometry".into(),
+            "--pipeline".into(),
+            s(&pipeline),
+            "--merge".into(),
+        ];
         args.extend(parts.iter().map(|p| s(p)));
         args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
-        units.push(Unit { id: "odometry-merge".into(), kind: "odometry-merge".into(), stage: "reduce".into(), args, inputs: vec![pipeline.clone()], outputs: vec![out.clone()], after: part_ids, num_cpus: 1 });
+        units.push(Unit {
+            id: "odometry-merge".into(),
+            kind: "odometry-merge".into(),
+            stage: "reduce".into(),
+            args,
+            inputs: vec![pipeline.clone()],
+            outputs: vec![out.clone()],
+            after: part_ids,
+            num_cpus: 1,
+        });
         reduce_ids.push("odometry-merge".to_string());
         report_out = Some(s(&out));
     }
@@ -259,8 +347,14 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
             pipeline.display()
         )));
     }
-    stages.push(Stage { name: "map".into(), units: map_ids });
-    stages.push(Stage { name: "reduce".into(), units: reduce_ids });
+    stages.push(Stage {
+        name: "map".into(),
+        units: map_ids,
+    });
+    stages.push(Stage {
+        name: "reduce".into(),
+        units: reduce_ids,
+    });
     let plan = Plan {
         schema: PLAN_SCHEMA.into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -271,7 +365,11 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
     };
     let outcome = PlanOutcome {
         plan: s(&req.out),
-        stages: plan.stages.iter().map(|st| (st.name.clone(), st.units.len())).collect(),
+        stages: plan
+            .stages
+            .iter()
+            .map(|st| (st.name.clone(), st.units.len()))
+            .collect(),
         units: plan.units.len(),
         dataset: dataset_out,
         report: report_out,
@@ -283,13 +381,21 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
 /// Writes the plan through a temporary file renamed into place (a reader never sees half).
 fn write_plan(out: &Path, plan: &Plan) -> Result<(), ScaleError> {
     if out.is_dir() {
-        return Err(ScaleError::Plan(format!("{}: is a directory; --out names the plan file", out.display())));
+        return Err(ScaleError::Plan(format!(
+            "{}: is a directory; --out names the plan file",
+            out.display()
+        )));
     }
     if out.exists() {
         // Only an earlier plan is replaced.
         let old = Plan::read(out);
-        if !matches!(&old, Ok(_)) && !matches!(&old, Err(ScaleError::Plan(m)) if m.contains("written by ugvdata")) {
-            return Err(ScaleError::Plan(format!("{}: exists and is not a plan; not replaced", out.display())));
+        if !matches!(&old, Ok(_))
+            && !matches!(&old, Err(ScaleError::Plan(m)) if m.contains("written by ugvdata"))
+        {
+            return Err(ScaleError::Plan(format!(
+                "{}: exists and is not a plan; not replaced",
+                out.display()
+            )));
         }
     }
     let tmp = out.with_extension("json.tmp");

@@ -114,12 +114,20 @@ fn select<'p>(plan: &'p Plan, sel: &Select) -> Result<&'p Unit, ScaleError> {
     let id = match sel {
         Select::Id(id) => id.as_str(),
         Select::Stage { stage, index } => {
-            let st = plan.stages.iter().find(|s| s.name == *stage).ok_or_else(|| {
-                ScaleError::Plan(format!(
-                    "no stage `{stage}` in the plan (stages: {})",
-                    plan.stages.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
-                ))
-            })?;
+            let st = plan
+                .stages
+                .iter()
+                .find(|s| s.name == *stage)
+                .ok_or_else(|| {
+                    ScaleError::Plan(format!(
+                        "no stage `{stage}` in the plan (stages: {})",
+                        plan.stages
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ))
+                })?;
             st.units.get(*index).ok_or_else(|| {
                 ScaleError::Plan(format!(
                     "stage `{stage}` has {} units (0–{}); index {index} is past them",
@@ -132,7 +140,11 @@ fn select<'p>(plan: &'p Plan, sel: &Select) -> Result<&'p Unit, ScaleError> {
     plan.unit(id).ok_or_else(|| {
         ScaleError::Plan(format!(
             "no unit `{id}` in the plan (units: {})",
-            plan.units.iter().map(|u| u.id.as_str()).collect::<Vec<_>>().join(", ")
+            plan.units
+                .iter()
+                .map(|u| u.id.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         ))
     })
 }
@@ -158,7 +170,9 @@ pub fn run_unit(plan_path: &Path, sel: &Select) -> Result<UnitResult, ScaleError
     let exe = std::env::current_exe().map_err(io(Path::new("/proc/self/exe")))?;
     let t = Instant::now();
     let mut cmd = Command::new(&exe);
-    cmd.args(&u.args).stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.args(&u.args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
     // The command dies with this process: an engine that kills a unit (or loses its node)
     // must not leave a second writer running beside the retry.
     unsafe {
