@@ -53,7 +53,8 @@ def run_unit(ugvdata, plan, unit_id, attempts_dir, *after):
             f"unit {unit_id} exited {p.returncode}: {res.get('error') or p.stderr[-2000:]}"
         )
     res["node"] = ray.get_runtime_context().get_node_id()
-    res["wall_s"] = time.time() - t0
+    res["started"] = t0
+    res["finished"] = time.time()
     return res
 
 
@@ -83,6 +84,9 @@ def main():
                 num_cpus=u["num_cpus"],
                 max_retries=a.max_retries,
                 retry_exceptions=True,
+                # Without it Ray reuses a leased worker for the next unit of the same kind,
+                # so units queue on one node while another sits idle (measured: bench/scale.py).
+                scheduling_strategy="SPREAD",
                 name=uid,
             ).remote(a.ugvdata, plan_path, uid, attempts, *[refs[d] for d in u["after"]])
     results, failed = {}, {}

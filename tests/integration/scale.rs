@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::schemas::{assert_valid, validator};
 use crate::util::*;
 
 /// The corridor recipe with small shards (so they roll over across drives), one drive in
@@ -100,6 +101,10 @@ fn merged_parts_equal_the_single_machine_dataset_in_any_grouping() {
     let a = part(&r, &[&d[2], &d[0]], &pa, &["--threads", "1"]).json();
     assert_eq!(a["samples"], 98, "{a}");
     part(&r, &[&d[1]], &pb, &[]);
+    let v = validator("dataset-part.schema.json");
+    for p in [&pa, &pb] {
+        assert_valid(&v, &read_json(p.join("part.json")), "dataset part.json");
+    }
     let merged = root.join("merged");
     let m = merge(&r, &[&pb, &pa], &merged, &["--threads", "1"])
         .expect_code(0)
@@ -301,6 +306,7 @@ fn merged_odometry_parts_equal_the_single_report() {
     };
     let pa = part("pa", &[&a, &b_tag]);
     let pc = part("pc", &[&c]);
+    assert_valid(&validator("odometry-part.schema.json"), &read_json(pc.join("part.json")), "odometry part.json");
     let merged = root.join("merged");
     ugv![
         "evaluate-odometry",
@@ -399,6 +405,7 @@ fn run_unit_runs_a_plan_by_hand_skips_what_is_done_and_refuses_what_is_not_ready
     .json();
     // Two dataset parts (2 + 1 drives) and the merge; the corridor recipe replays no odometry.
     assert_eq!(o["units"], 3, "{o}");
+    assert_valid(&validator("plan.schema.json"), &read_json(&plan), "PLAN.json");
     assert_eq!(
         o["stages"],
         serde_json::json!([["map", 2], ["reduce", 1]]),
@@ -439,6 +446,9 @@ fn run_unit_runs_a_plan_by_hand_skips_what_is_done_and_refuses_what_is_not_ready
     )
     .unwrap();
     assert_eq!(merged["status"], "done", "{merged}");
+    let results = validator("unit-result.schema.json");
+    assert_valid(&results, &merged, "run-unit's line");
+    assert_valid(&results, &read_json(work.join("units/dataset-merge.json")), "the done record");
     let again: serde_json::Value = serde_json::from_str(
         unit(&["--unit", "dataset-merge"])
             .expect_code(0)

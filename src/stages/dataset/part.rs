@@ -924,7 +924,12 @@ mod tests {
                 class: opt(5, seed % 3).map(|v| v as usize),
             },
             members: (0..(seed % 4) as usize)
-                .map(|i| (MEMBERS[i], vec![i as u8; (seed as usize * 13 + i) % 300]))
+                .map(|i| {
+                    (
+                        MEMBERS[i],
+                        vec![i as u8; (seed as usize).wrapping_mul(13).wrapping_add(i) % 300],
+                    )
+                })
                 .collect(),
             moments: vec![
                 Moments::default(),

@@ -132,7 +132,7 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
             "nothing to plan: give --raw DIR... or --drives DIR...".into(),
         ));
     }
-    let has_dataset = cfg.other.get("dataset").is_some();
+    let has_dataset = cfg.other.contains_key("dataset");
     // Only a section that names sensors replays odometry (the corridor recipe's [odometry]
     // holds only its driving-quality settings).
     let has_odometry = cfg
@@ -387,16 +387,21 @@ fn write_plan(out: &Path, plan: &Plan) -> Result<(), ScaleError> {
         )));
     }
     if out.exists() {
-        // Only an earlier plan is replaced.
-        let old = Plan::read(out);
-        if !matches!(&old, Ok(_))
-            && !matches!(&old, Err(ScaleError::Plan(m)) if m.contains("written by ugvdata"))
-        {
+        // Only an earlier plan is replaced (one from another version too).
+        let replaceable = match Plan::read(out) {
+            Ok(_) => true,
+            Err(ScaleError::Plan(m)) => m.contains("written by ugvdata"),
+            Err(_) => false,
+        };
+        if !replaceable {
             return Err(ScaleError::Plan(format!(
                 "{}: exists and is not a plan; not replaced",
                 out.display()
             )));
         }
+    }
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| ScaleError::Io(dir.to_path_buf(), e))?;
     }
     let tmp = out.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(plan).expect("plan json") + "\n";

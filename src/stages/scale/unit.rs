@@ -175,6 +175,8 @@ pub fn run_unit(plan_path: &Path, sel: &Select) -> Result<UnitResult, ScaleError
         .stderr(Stdio::piped());
     // The command dies with this process: an engine that kills a unit (or loses its node)
     // must not leave a second writer running beside the retry.
+    // SAFETY: the closure runs in the forked child before exec and calls only prctl, which is
+    // async-signal-safe; it touches no memory of the parent.
     unsafe {
         use std::os::unix::process::CommandExt;
         cmd.pre_exec(|| {
