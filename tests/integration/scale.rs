@@ -306,7 +306,11 @@ fn merged_odometry_parts_equal_the_single_report() {
     };
     let pa = part("pa", &[&a, &b_tag]);
     let pc = part("pc", &[&c]);
-    assert_valid(&validator("odometry-part.schema.json"), &read_json(pc.join("part.json")), "odometry part.json");
+    assert_valid(
+        &validator("odometry-part.schema.json"),
+        &read_json(pc.join("part.json")),
+        "odometry part.json",
+    );
     let merged = root.join("merged");
     ugv![
         "evaluate-odometry",
@@ -405,7 +409,11 @@ fn run_unit_runs_a_plan_by_hand_skips_what_is_done_and_refuses_what_is_not_ready
     .json();
     // Two dataset parts (2 + 1 drives) and the merge; the corridor recipe replays no odometry.
     assert_eq!(o["units"], 3, "{o}");
-    assert_valid(&validator("plan.schema.json"), &read_json(&plan), "PLAN.json");
+    assert_valid(
+        &validator("plan.schema.json"),
+        &read_json(&plan),
+        "PLAN.json",
+    );
     assert_eq!(
         o["stages"],
         serde_json::json!([["map", 2], ["reduce", 1]]),
@@ -448,7 +456,11 @@ fn run_unit_runs_a_plan_by_hand_skips_what_is_done_and_refuses_what_is_not_ready
     assert_eq!(merged["status"], "done", "{merged}");
     let results = validator("unit-result.schema.json");
     assert_valid(&results, &merged, "run-unit's line");
-    assert_valid(&results, &read_json(work.join("units/dataset-merge.json")), "the done record");
+    assert_valid(
+        &results,
+        &read_json(work.join("units/dataset-merge.json")),
+        "the done record",
+    );
     let again: serde_json::Value = serde_json::from_str(
         unit(&["--unit", "dataset-merge"])
             .expect_code(0)
