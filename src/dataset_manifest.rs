@@ -232,6 +232,26 @@ pub struct BalanceReport {
     pub after: BTreeMap<String, Balance>,
     /// The rule applied.
     pub rebalance: Rebalance,
+    /// The environment classes' balance of the training split, when one was asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class_balance: Option<ClassBalance>,
+}
+
+/// How the training split's environment classes were balanced.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ClassBalance {
+    /// The split balanced.
+    pub split: String,
+    /// `[dataset.environment] rebalance`.
+    pub rebalance: Rebalance,
+    /// `[dataset.environment] max_ratio`.
+    pub max_ratio: f64,
+    /// `[dataset.environment] max_per_class` (0: none).
+    pub max_per_class: u64,
+    /// Samples kept of each class at most.
+    pub cap: u64,
+    /// How the kept samples were chosen, reproducibly.
+    pub rule: String,
 }
 
 /// Camera − LiDAR skew, ms.

@@ -276,6 +276,34 @@ pub struct EnvironmentConfig {
     pub stream: Option<String>,
     /// A sample further than this from the nearest ground-truth pose is unlabelled.
     pub max_pose_gap_ms: f64,
+    /// Class balance of the training split: `downsample` keeps at most `max_ratio` × the
+    /// smallest class's count of each class (the study trains on equal classes).
+    // Left out of the JSON at their defaults, so datasets built before they existed keep
+    // their inputs hash.
+    #[serde(skip_serializing_if = "Rebalance::is_none")]
+    pub rebalance: Rebalance,
+    /// With `downsample`: the cap as a multiple of the smallest class.
+    #[serde(skip_serializing_if = "is_one")]
+    pub max_ratio: f64,
+    /// At most this many training samples of each class (0: no cap), with or without
+    /// `downsample` (the study: 10,000 images a class).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub max_per_class: u64,
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+impl Rebalance {
+    /// True for [`Rebalance::None`].
+    pub fn is_none(&self) -> bool {
+        *self == Rebalance::None
+    }
 }
 
 impl Default for EnvironmentConfig {
@@ -287,6 +315,9 @@ impl Default for EnvironmentConfig {
             property: "class".into(),
             stream: None,
             max_pose_gap_ms: 200.0,
+            rebalance: Rebalance::None,
+            max_ratio: 1.0,
+            max_per_class: 0,
         }
     }
 }
@@ -506,6 +537,9 @@ impl DatasetConfig {
         }
         if !(e.max_pose_gap_ms >= 0.0 && e.max_pose_gap_ms.is_finite()) {
             return bad("environment.max_pose_gap_ms", "a number ≥ 0");
+        }
+        if !(e.max_ratio >= 1.0 && e.max_ratio.is_finite()) {
+            return bad("environment.max_ratio", "a number ≥ 1");
         }
         let f = &self.failures;
         if !(0.0..=1.0).contains(&f.fraction) {

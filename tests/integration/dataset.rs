@@ -275,9 +275,44 @@ fn environment_dataset_from_simulated_campus_routes() {
     ]
     .ok()
     .json();
-    // every_s = 0.5: two frames per second of each drive.
+    // every_s = 0.5: two frames per second of each drive; the training split then keeps of
+    // each class as many as its smallest has (the shipped recipe balances classes).
+    let manifest = read_json(out.join("manifest.json"));
+    let before = &manifest["balance"]["before_rebalancing"]["train"]["classes"];
+    let before: Vec<u64> = before
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
     assert!(
-        (14..=17).contains(&v["splits"]["train"].as_u64().unwrap()),
+        (14..=17).contains(&before.iter().sum::<u64>()),
+        "{manifest}"
+    );
+    let cap = *before.iter().min().unwrap();
+    assert_eq!(
+        manifest["balance"]["class_balance"]["cap"], cap,
+        "{manifest}"
+    );
+    assert_eq!(manifest["balance"]["class_balance"]["max_per_class"], 10000);
+    let after = &manifest["balance"]["after"]["train"]["classes"];
+    assert!(
+        after
+            .as_object()
+            .unwrap()
+            .values()
+            .all(|v| v.as_u64() == Some(cap)),
+        "{after}"
+    );
+    assert_eq!(
+        v["splits"]["train"].as_u64().unwrap(),
+        cap * before.len() as u64,
+        "{v}"
+    );
+    let balanced_away = before.iter().sum::<u64>() - cap * before.len() as u64;
+    assert_eq!(
+        v["dropped"]["class_balance"].as_u64().unwrap_or(0),
+        balanced_away,
         "{v}"
     );
     assert!(

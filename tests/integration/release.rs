@@ -300,7 +300,7 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
             "the example imports {m}"
         );
     }
-    let v = Cmd::new(py).arg(&example).arg(&rel2).ok().json();
+    let v = Cmd::new(&py).arg(&example).arg(&rel2).ok().json();
     assert_eq!(v["samples"], manifest["samples"]);
     assert_eq!(v["schedule_checked"], manifest["samples"]);
     for c in 0..3 {
@@ -311,4 +311,27 @@ fn release_verifies_and_every_kind_of_damage_is_caught() {
         );
     }
     assert!(v["train_range_mean"].as_f64().unwrap().abs() < 1e-6, "{v}");
+
+    // The training scripts' dataset class (examples/train/ugvdata_dataset.py): exactly the
+    // samples index.parquet lists, the corruptions the schedule gives (a stored epoch and one
+    // beyond), zeroed after normalisation.
+    let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_ugvdata_dataset.py");
+    let o = Cmd::new(&py).arg(&check).arg(&rel2).run();
+    let v: serde_json::Value = serde_json::from_str(o.stdout.trim())
+        .unwrap_or_else(|e| panic!("{e}: {}\n{}", o.stdout, o.stderr));
+    assert_eq!(o.code, 0, "{v:#}\n{}", o.stderr);
+    assert_eq!(v["splits"]["train"], manifest["samples"], "{v}");
+    let epochs = v["epochs_checked"].as_array().unwrap();
+    assert_eq!(epochs.len(), 2, "{v}");
+    let camera = epochs[0]["counts"]["camera"].as_u64().unwrap();
+    assert!(
+        camera > 0 && epochs[0]["counts"]["lidar"].as_u64().unwrap() > 0,
+        "{v}"
+    );
+    for c in 0..3 {
+        assert!(
+            (v["train_rgb_std"][c].as_f64().unwrap() - 1.0).abs() < 1e-6,
+            "{v}"
+        );
+    }
 }

@@ -57,6 +57,8 @@ pub(super) struct Finish<'a, D> {
     /// The staging directory.
     pub(super) tmp: &'a Path,
     pub(super) schedule_applies: bool,
+    /// The per-class cap of the training split's environment classes, when one applied.
+    pub(super) class_cap: Option<u64>,
 }
 
 /// Writes `index.parquet`, `stats.json` and `manifest.json` into the staging directory.
@@ -73,6 +75,7 @@ pub(super) fn finish<D: DriveMeta>(f: Finish<D>, w: Written) -> Result<BuildOutc
         inputs_hash,
         tmp,
         schedule_applies,
+        class_cap,
     } = f;
     let mut split_counts: BTreeMap<String, u64> = BTreeMap::new();
     for p in plan {
@@ -153,6 +156,14 @@ pub(super) fn finish<D: DriveMeta>(f: Finish<D>, w: Written) -> Result<BuildOutc
             before_rebalancing: balance_before,
             after: balance_after,
             rebalance: cfg.steering.rebalance,
+            class_balance: class_cap.map(|cap| ClassBalance {
+                split: cfg.splits.train.clone(),
+                rebalance: cfg.environment.rebalance,
+                max_ratio: cfg.environment.max_ratio,
+                max_per_class: cfg.environment.max_per_class,
+                cap,
+                rule: "of each environment class in the training split, the first `cap` samples by sha256(f\"{seed}:rebalance-class:{key}\").hexdigest() (ties by key) are kept; cap = floor(smallest class × max_ratio) with rebalance = downsample, at most max_per_class when that is set; the others are dropped as class_balance".into(),
+            }),
         },
         skew: skew_stats(&w.skews),
         dropped: drops.0.clone(),

@@ -32,9 +32,9 @@ use ugv_formats::write::npy::npy_f32;
 
 use crate::config::{ConfigError, PipelineConfig, Role};
 use crate::dataset_manifest::{
-    self, Balance, BalanceReport, ChannelStats, DatasetManifest, DriveEntry, EvaluationVariant,
-    FailureSchedule, Normalisation, PipelineEntry, SampleFormat, SampleIndex, Skew, SourceEntry,
-    SplitEntry, Tool,
+    self, Balance, BalanceReport, ChannelStats, ClassBalance, DatasetManifest, DriveEntry,
+    EvaluationVariant, FailureSchedule, Normalisation, PipelineEntry, SampleFormat, SampleIndex,
+    Skew, SourceEntry, SplitEntry, Tool,
 };
 use crate::output::{OutputError, OutputKind, Staging};
 use crate::shared::labels::{self, Intervals, Regions, Steering, Track, STEERING_CLASSES};
@@ -447,6 +447,7 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     let mut drops = total_drops(per_drive.into_iter().map(|d| d.0));
     let balance_before = balance(&plan, &ctxs, &cfg);
     rebalance(&mut plan, &ctxs, &cfg, &mut drops);
+    let class_cap = balance_classes(&mut plan, &ctxs, &cfg, &mut drops);
     // The plan lives through the whole write pass: drop the slack of its doublings.
     plan.shrink_to_fit();
     keep_used_frames(&mut plan, &mut ctxs);
@@ -475,6 +476,7 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
             inputs_hash: &inputs_hash,
             tmp: &tmp,
             schedule_applies,
+            class_cap,
         };
         finish(f, w)
     })?;

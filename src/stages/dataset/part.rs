@@ -869,6 +869,7 @@ pub fn merge(req: &MergeRequest) -> Result<BuildOutcome, BuildError> {
     let mut drops = total_drops(drives.iter().map(|d| d.d.dropped.clone()));
     let balance_before = balance(&plan, &drives, &cfg);
     rebalance(&mut plan, &drives, &cfg, &mut drops);
+    let class_cap = balance_classes(&mut plan, &drives, &cfg, &mut drops);
     plan.shrink_to_fit();
     if plan.is_empty() {
         return Err(no_samples(&drops));
@@ -899,6 +900,7 @@ pub fn merge(req: &MergeRequest) -> Result<BuildOutcome, BuildError> {
         inputs_hash: &inputs_hash,
         tmp: &tmp,
         schedule_applies,
+        class_cap,
     };
     let outcome = finish(f, w)?;
     staging.publish()?;

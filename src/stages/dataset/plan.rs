@@ -362,6 +362,58 @@ pub(super) fn rebalance<D: DriveMeta>(
     });
 }
 
+/// Class balance of the training split's environment classes (`[dataset.environment]`
+/// `rebalance`, `max_ratio`, `max_per_class`): of each class, the first `cap` by
+/// `sha256("{seed}:rebalance-class:{key}")` are kept, the rest counted as `class_balance`.
+/// Returns the cap applied.
+pub(super) fn balance_classes<D: DriveMeta>(
+    plan: &mut Vec<Planned>,
+    drives: &[D],
+    cfg: &DatasetConfig,
+    drops: &mut Drops,
+) -> Option<u64> {
+    let e = &cfg.environment;
+    let active = e.rebalance == Rebalance::Downsample || e.max_per_class > 0;
+    if !active || !cfg.labels.contains(&Label::Environment) {
+        return None;
+    }
+    let train: Vec<usize> = (0..plan.len())
+        .filter(|&i| drives[plan[i].di()].split() == cfg.splits.train && plan[i].class.is_some())
+        .collect();
+    let classes: Vec<usize> = train
+        .iter()
+        .map(|&i| plan[i].class().expect("filtered"))
+        .collect();
+    let mut counts = BTreeMap::<usize, u64>::new();
+    for &c in &classes {
+        *counts.entry(c).or_default() += 1;
+    }
+    let smallest = *counts.values().min()?;
+    let mut cap = u64::MAX;
+    if e.rebalance == Rebalance::Downsample {
+        cap = ((smallest as f64) * e.max_ratio).floor() as u64;
+    }
+    if e.max_per_class > 0 {
+        cap = cap.min(e.max_per_class);
+    }
+    let keys: Vec<String> = train.iter().map(|&i| plan[i].key(drives)).collect();
+    let keep =
+        schedule::downsample_with(&keys, &classes, cfg.seed, "rebalance-class", cap as usize);
+    let mut drop_idx = vec![false; plan.len()];
+    for (j, &i) in train.iter().enumerate() {
+        if !keep[j] {
+            drop_idx[i] = true;
+            drops.add("class_balance");
+        }
+    }
+    let mut i = 0;
+    plan.retain(|_| {
+        i += 1;
+        !drop_idx[i - 1]
+    });
+    Some(cap)
+}
+
 pub(super) fn assign_schedule<D: DriveMeta>(
     plan: &mut [Planned],
     drives: &[D],
@@ -382,5 +434,119 @@ pub(super) fn assign_schedule<D: DriveMeta>(
         for (j, &i) in train.iter().enumerate() {
             plan[i].corruption.push(s[j]);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A drive as the balancing sees it: a name and a split.
+    struct Named(&'static str, &'static str);
+
+    impl DriveMeta for Named {
+        fn name(&self) -> &str {
+            self.0
+        }
+        fn split(&self) -> &str {
+            self.1
+        }
+        fn route(&self) -> Option<&str> {
+            None
+        }
+        fn drive_json_sha256(&self) -> &str {
+            ""
+        }
+        fn camera_time(&self, _: usize) -> i64 {
+            0
+        }
+        fn entry(&self, _: u64) -> DriveEntry {
+            unreachable!("not asked by the balancing")
+        }
+    }
+
+    fn sample(drive: u32, seq: u64, class: u32) -> Planned {
+        Planned {
+            drive,
+            lidar: false,
+            seq,
+            time_ns: seq as i64,
+            cam: None,
+            steering: None,
+            class: Some(class),
+            corruption: Corruptions::Empty,
+        }
+    }
+
+    /// Training drive 0: 10 × class 0, 4 × class 1, 7 × class 2; validation drive 1: 5 × class 0.
+    fn plan() -> Vec<Planned> {
+        let mut p = Vec::new();
+        let mut seq = 0;
+        for (class, n) in [(0, 10), (1, 4), (2, 7)] {
+            for _ in 0..n {
+                p.push(sample(0, seq, class));
+                seq += 1;
+            }
+        }
+        p.extend((0..5).map(|s| sample(1, s, 0)));
+        p
+    }
+
+    fn counts(plan: &[Planned], drive: u32) -> Vec<usize> {
+        (0..3)
+            .map(|c| {
+                plan.iter()
+                    .filter(|p| p.drive == drive && p.class == Some(c))
+                    .count()
+            })
+            .collect()
+    }
+
+    fn cfg(edit: impl FnOnce(&mut DatasetConfig)) -> DatasetConfig {
+        let mut c = DatasetConfig::from_value(None).expect("defaults");
+        c.labels = vec![Label::Environment];
+        edit(&mut c);
+        c
+    }
+
+    fn balanced(c: &DatasetConfig) -> (Vec<Planned>, Option<u64>, Drops) {
+        let drives = [Named("a", "train"), Named("b", "val")];
+        let mut p = plan();
+        let mut drops = Drops::default();
+        let cap = balance_classes(&mut p, &drives, c, &mut drops);
+        (p, cap, drops)
+    }
+
+    #[test]
+    fn classes_of_the_training_split_are_cut_to_the_smallest_and_to_the_cap() {
+        let (p, cap, drops) = balanced(&cfg(|c| c.environment.rebalance = Rebalance::Downsample));
+        assert_eq!(cap, Some(4));
+        assert_eq!(counts(&p, 0), [4, 4, 4]);
+        assert_eq!(counts(&p, 1), [5, 0, 0], "validation is scored as driven");
+        assert_eq!(drops.0.get("class_balance"), Some(&9));
+
+        let (p, cap, _) = balanced(&cfg(|c| {
+            c.environment.rebalance = Rebalance::Downsample;
+            c.environment.max_ratio = 1.5;
+        }));
+        assert_eq!((cap, counts(&p, 0)), (Some(6), vec![6, 4, 6]));
+
+        let (small, cap, _) = balanced(&cfg(|c| c.environment.max_per_class = 3));
+        assert_eq!((cap, counts(&small, 0)), (Some(3), vec![3, 3, 3]));
+        // Seeded and nested: what a cap of 3 keeps, a cap of 4 keeps too.
+        let (four, _, _) = balanced(&cfg(|c| c.environment.rebalance = Rebalance::Downsample));
+        let keys = |p: &[Planned]| p.iter().map(|s| (s.drive, s.seq)).collect::<Vec<_>>();
+        assert!(keys(&small).iter().all(|k| keys(&four).contains(k)));
+        assert_eq!(
+            keys(&four),
+            keys(&balanced(&cfg(|c| c.environment.rebalance = Rebalance::Downsample)).0)
+        );
+
+        let (p, cap, drops) = balanced(&cfg(|_| {}));
+        assert_eq!(
+            (cap, p.len(), drops.0.len()),
+            (None, 26, 0),
+            "off by default"
+        );
     }
 }

@@ -76,9 +76,21 @@ pub fn epoch_schedule(
 /// Down-sampling for balance: of the keys with each class, keeps the `cap` first by
 /// `sha256("{seed}:rebalance:{key}")`; returns the kept flags in key order.
 pub fn downsample(keys: &[String], classes: &[usize], seed: u64, cap: usize) -> Vec<bool> {
+    downsample_with(keys, classes, seed, "rebalance", cap)
+}
+
+/// [`downsample`] with its own rank prefix, `sha256("{seed}:{what}:{key}")`, so two
+/// balancings of one split (steering, then environment classes) draw independently.
+pub fn downsample_with(
+    keys: &[String],
+    classes: &[usize],
+    seed: u64,
+    what: &str,
+    cap: usize,
+) -> Vec<bool> {
     let mut keep = vec![false; keys.len()];
     let mut taken = std::collections::BTreeMap::<usize, usize>::new();
-    for i in ranked(keys, &format!("{seed}:rebalance:")) {
+    for i in ranked(keys, &format!("{seed}:{what}:")) {
         let t = taken.entry(classes[i]).or_default();
         if *t < cap {
             *t += 1;
