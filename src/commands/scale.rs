@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use ugvdata::exit;
-use ugvdata::stages::dataset::DriveSpec;
+use ugvdata::shared::DriveSpec;
 use ugvdata::stages::scale::{plan, unit};
 
 use super::term::{print_json, print_out};

@@ -190,7 +190,7 @@ pub fn run_unit(plan_path: &Path, sel: &Select) -> Result<UnitResult, ScaleError
     let seconds = t.elapsed().as_secs_f64();
     let code = out.status.code();
     // Ingest's exit 3: the store is written, and damage in the input lost data (its summary says what).
-    let ok = matches!(code, Some(0) | Some(3)) && u.kind == "ingest" || code == Some(0);
+    let ok = code == Some(0) || (u.kind == "ingest" && code == Some(3));
     let stderr = String::from_utf8_lossy(&out.stderr);
     eprint!("{stderr}");
     let mut r = UnitResult {
