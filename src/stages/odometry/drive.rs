@@ -103,8 +103,13 @@ pub struct DriveResult {
     pub route: String,
     /// First ground-truth stamp (s).
     pub t0: f64,
-    /// Ground truth (projected to the plane when the filter is planar).
+    /// Ground truth (projected to the plane when the filter is planar); emptied once the
+    /// drive's files are written.
     pub gt: Trajectory,
+    /// Seconds from the first to the last ground-truth pose.
+    pub duration_s: f64,
+    /// Length of the ground-truth path (m).
+    pub distance_m: f64,
     /// Seconds with each class (by ground-truth pose).
     pub class_seconds: BTreeMap<String, f64>,
     /// Methods in report order.
@@ -280,22 +285,21 @@ pub(super) fn setup(
     })
 }
 
-/// Evaluates each drive of `req` (in the order given).
-pub(super) fn evaluate_drives(req: &Request, s: &Setup) -> Result<Vec<DriveResult>, OdometryError> {
-    req.drives
-        .iter()
-        .map(|spec| {
-            evaluate_drive(
-                spec,
-                &s.cfg,
-                &s.rule,
-                s.t_max_diff,
-                s.sync,
-                s.label_file.as_deref(),
-                req.predictions.as_deref(),
-            )
-        })
-        .collect()
+/// Evaluates drive `spec` of `req`.
+pub(super) fn evaluate_drive_of(
+    req: &Request,
+    s: &Setup,
+    spec: &DriveSpec,
+) -> Result<DriveResult, OdometryError> {
+    evaluate_drive(
+        spec,
+        &s.cfg,
+        &s.rule,
+        s.t_max_diff,
+        s.sync,
+        s.label_file.as_deref(),
+        req.predictions.as_deref(),
+    )
 }
 
 /// The inputs `--force` must never replace.
@@ -321,13 +325,16 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
         ));
     }
     let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs_of(req, &s))?;
-    let results = evaluate_drives(req, &s)?;
+    let mut report = ReportWriter::new(staging)?;
+    for spec in &req.drives {
+        report.add(evaluate_drive_of(req, &s, spec)?, &s.rule)?;
+    }
     let names = ReportNames {
         pipeline: req.pipeline.display().to_string(),
         labels: s.label_file.as_ref().map(|p| p.display().to_string()),
         predictions: req.predictions.as_ref().map(|p| p.display().to_string()),
     };
-    write_report(staging, &results, &s, &names, &req.out)
+    report.finish(&s, &names, &req.out)
 }
 
 /// The paths a report names as its inputs (as given, so a merge names what a single run does).
@@ -341,78 +348,111 @@ pub struct ReportNames {
     pub predictions: Option<String>,
 }
 
-/// Writes the report directory for `results`: TUM files, plots, autolabels, report.json and
-/// report.md; then publishes it.
-pub(super) fn write_report(
+/// Writes a report directory one drive at a time: each drive's TUM files and plots as it
+/// comes, keeping only what the tables need (statistics and per-pair errors; its
+/// trajectories are dropped), then autolabels.csv, report.json and report.md.
+pub(super) struct ReportWriter {
     staging: Staging,
-    results: &[DriveResult],
-    s: &Setup,
-    names: &ReportNames,
-    out: &Path,
-) -> Result<Outcome, OdometryError> {
-    let (cfg, rule) = (&s.cfg, &s.rule);
-    let tmp = staging.dir().to_path_buf();
-    let w = |p: &Path, data: &[u8]| {
-        std::fs::write(p, data).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
-    };
-    let mk =
-        |p: &Path| std::fs::create_dir_all(p).map_err(|e| OdometryError::Io(p.to_path_buf(), e));
-    mk(&tmp.join("trajectories"))?;
-    mk(&tmp.join("plots"))?;
-    let mut files = Vec::new();
-    for d in results {
+    files: Vec<String>,
+    kept: Vec<DriveResult>,
+}
+
+fn write_file(p: &Path, data: &[u8]) -> Result<(), OdometryError> {
+    std::fs::write(p, data).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
+}
+
+fn make_dir(p: &Path) -> Result<(), OdometryError> {
+    std::fs::create_dir_all(p).map_err(|e| OdometryError::Io(p.to_path_buf(), e))
+}
+
+impl ReportWriter {
+    /// A report in `staging`.
+    pub(super) fn new(staging: Staging) -> Result<Self, OdometryError> {
+        let tmp = staging.dir();
+        make_dir(&tmp.join("trajectories"))?;
+        make_dir(&tmp.join("plots"))?;
+        Ok(ReportWriter {
+            staging,
+            files: Vec::new(),
+            kept: Vec::new(),
+        })
+    }
+
+    /// Writes drive `d`'s TUM files and plots (call in report order: `--drives` order).
+    pub(super) fn add(&mut self, mut d: DriveResult, rule: &PairRule) -> Result<(), OdometryError> {
+        let tmp = self.staging.dir().to_path_buf();
         let dir = tmp.join("trajectories").join(&d.name);
-        mk(&dir)?;
-        w(&dir.join("ground_truth.tum"), tum_of(&d.gt).as_bytes())?;
-        files.push(format!("trajectories/{}/ground_truth.tum", d.name));
+        make_dir(&dir)?;
+        write_file(&dir.join("ground_truth.tum"), tum_of(&d.gt).as_bytes())?;
+        self.files
+            .push(format!("trajectories/{}/ground_truth.tum", d.name));
         for m in &d.methods {
-            w(
+            write_file(
                 &dir.join(format!("{}.tum", m.method)),
                 tum_of(&m.traj).as_bytes(),
             )?;
-            files.push(format!("trajectories/{}/{}.tum", d.name, m.method));
+            self.files
+                .push(format!("trajectories/{}/{}.tum", d.name, m.method));
         }
         for (stem, plot) in [
-            ("rpe", super::plot::error_over_time(d, rule)),
-            ("trajectories", super::plot::top_view(d)),
-            ("rpe-summary", super::plot::rpe_summary(d, rule)),
+            ("rpe", super::plot::error_over_time(&d, rule)),
+            ("trajectories", super::plot::top_view(&d)),
+            ("rpe-summary", super::plot::rpe_summary(&d, rule)),
         ] {
             let base = format!("plots/{}-{stem}", d.name);
-            w(&tmp.join(format!("{base}.svg")), plot.svg().as_bytes())?;
-            w(&tmp.join(format!("{base}.png")), &plot.png())?;
-            files.push(format!("{base}.svg"));
-            files.push(format!("{base}.png"));
+            write_file(&tmp.join(format!("{base}.svg")), plot.svg().as_bytes())?;
+            write_file(&tmp.join(format!("{base}.png")), &plot.png())?;
+            self.files.push(format!("{base}.svg"));
+            self.files.push(format!("{base}.png"));
         }
-    }
-    let autolabel_rows: Vec<String> = results
-        .iter()
-        .flat_map(|d| {
-            d.autolabels
-                .iter()
-                .map(move |(a, b, c, _)| format!("{a:.3},{b:.3},{c},{}", d.name))
-        })
-        .collect();
-    if !autolabel_rows.is_empty() {
-        let mut s = String::from("start_s,end_s,class,drive\n");
-        for r in &autolabel_rows {
-            s += r;
-            s.push('\n');
+        // The tables need the per-pair errors, not the poses: a report over many drives
+        // holds one drive's trajectories at a time.
+        d.gt = Trajectory::default();
+        for m in &mut d.methods {
+            m.traj = Trajectory::default();
         }
-        w(&tmp.join("autolabels.csv"), s.as_bytes())?;
-        files.push("autolabels.csv".into());
+        self.kept.push(d);
+        Ok(())
     }
-    let summary = report::summary(results, cfg, rule, s.t_max_diff, names, &files);
-    w(
-        &tmp.join("report.json"),
-        (serde_json::to_string_pretty(&summary).expect("json") + "\n").as_bytes(),
-    )?;
-    let md = report::markdown(results, &summary);
-    w(&tmp.join("report.md"), md.as_bytes())?;
-    staging.publish()?;
-    Ok(Outcome {
-        text: report::text(results, out),
-        summary,
-    })
+
+    /// Writes autolabels.csv, report.json and report.md, and publishes the directory.
+    pub(super) fn finish(
+        mut self,
+        s: &Setup,
+        names: &ReportNames,
+        out: &Path,
+    ) -> Result<Outcome, OdometryError> {
+        let tmp = self.staging.dir().to_path_buf();
+        let autolabel_rows: Vec<String> = self
+            .kept
+            .iter()
+            .flat_map(|d| {
+                d.autolabels
+                    .iter()
+                    .map(move |(a, b, c, _)| format!("{a:.3},{b:.3},{c},{}", d.name))
+            })
+            .collect();
+        if !autolabel_rows.is_empty() {
+            let mut text = String::from("start_s,end_s,class,drive\n");
+            for r in &autolabel_rows {
+                text += r;
+                text.push('\n');
+            }
+            write_file(&tmp.join("autolabels.csv"), text.as_bytes())?;
+            self.files.push("autolabels.csv".into());
+        }
+        let results = &self.kept;
+        let summary = report::summary(results, &s.cfg, &s.rule, s.t_max_diff, names, &self.files);
+        write_file(
+            &tmp.join("report.json"),
+            (serde_json::to_string_pretty(&summary).expect("json") + "\n").as_bytes(),
+        )?;
+        let md = report::markdown(results, &summary);
+        write_file(&tmp.join("report.md"), md.as_bytes())?;
+        let text = report::text(results, out);
+        self.staging.publish()?;
+        Ok(Outcome { text, summary })
+    }
 }
 
 fn missing_role(drive: &Drive, role: Role, needed: &str) -> OdometryError {
@@ -606,6 +646,8 @@ fn evaluate_drive(
         name,
         route: spec.route.clone().unwrap_or_else(|| drive_name(&spec.dir)),
         t0,
+        duration_s: gt.stamps.last().unwrap_or(&t0) - t0,
+        distance_m: gt.distances().last().copied().unwrap_or(0.0),
         gt,
         class_seconds,
         methods,

@@ -18,8 +18,8 @@ use ugv_algo::traj::metrics::{PairRule, Stats};
 use ugv_algo::traj::{Pose, Trajectory};
 
 use super::drive::{
-    evaluate_drives, inputs_of, setup, write_report, DriveResult, MethodResult, Outcome,
-    ReportNames, Request,
+    evaluate_drive_of, inputs_of, setup, DriveResult, MethodResult, Outcome, ReportNames,
+    ReportWriter, Request,
 };
 use super::quality::Direction;
 use super::standalone::{ApeStats, RpeStats};
@@ -105,6 +105,8 @@ struct DrivePart {
     name: String,
     route: String,
     t0: f64,
+    duration_s: f64,
+    distance_m: f64,
     gt: TrajPart,
     class_seconds: BTreeMap<String, f64>,
     methods: Vec<MethodPart>,
@@ -118,6 +120,8 @@ impl DrivePart {
             name: d.name.clone(),
             route: d.route.clone(),
             t0: d.t0,
+            duration_s: d.duration_s,
+            distance_m: d.distance_m,
             gt: TrajPart::of(&d.gt),
             class_seconds: d.class_seconds.clone(),
             methods: d
@@ -144,6 +148,8 @@ impl DrivePart {
             name: self.name,
             route: self.route,
             t0: self.t0,
+            duration_s: self.duration_s,
+            distance_m: self.distance_m,
             gt: self.gt.into_traj(),
             class_seconds: self.class_seconds,
             methods: self
@@ -212,7 +218,11 @@ pub fn evaluate_part(req: &Request) -> Result<PartOutcome, OdometryError> {
         ));
     }
     let staging = Staging::begin(&req.out, PART_OUTPUT, req.force, &inputs_of(req, &s))?;
-    let results = evaluate_drives(req, &s)?;
+    let results = req
+        .drives
+        .iter()
+        .map(|spec| evaluate_drive_of(req, &s, spec))
+        .collect::<Result<Vec<_>, _>>()?;
     let parts: Vec<DrivePart> = results.iter().map(DrivePart::of).collect();
     let bytes = rmp_serde::to_vec(&parts).expect("results serialise");
     let rp = staging.dir().join(RESULTS_FILE);
@@ -258,7 +268,7 @@ pub struct MergeRequest {
     pub force: bool,
 }
 
-fn read_part(dir: &Path) -> Result<(PartManifest, Vec<DriveResult>), OdometryError> {
+fn read_manifest(dir: &Path) -> Result<PartManifest, OdometryError> {
     let mp = dir.join("part.json");
     let text = std::fs::read(&mp).map_err(|e| OdometryError::Io(mp.clone(), e))?;
     let m: PartManifest = serde_json::from_slice(&text)
@@ -269,6 +279,11 @@ fn read_part(dir: &Path) -> Result<(PartManifest, Vec<DriveResult>), OdometryErr
             format!("schema `{}`, expected `{PART_SCHEMA}`", m.schema),
         ));
     }
+    Ok(m)
+}
+
+/// The part's results, checked against its manifest's sha256.
+fn read_results(dir: &Path, m: &PartManifest) -> Result<Vec<DriveResult>, OdometryError> {
     let rp = dir.join(RESULTS_FILE);
     let bytes = std::fs::read(&rp).map_err(|e| OdometryError::Io(rp.clone(), e))?;
     let sha = crate::hash::sha256_hex(&bytes);
@@ -284,7 +299,15 @@ fn read_part(dir: &Path) -> Result<(PartManifest, Vec<DriveResult>), OdometryErr
     }
     let parts: Vec<DrivePart> = rmp_serde::from_slice(&bytes)
         .map_err(|e| bad(&rp, format!("not odometry results: {e}")))?;
-    Ok((m, parts.into_iter().map(DrivePart::into_result).collect()))
+    let results: Vec<DriveResult> = parts.into_iter().map(DrivePart::into_result).collect();
+    let names: Vec<&str> = results.iter().map(|d| d.name.as_str()).collect();
+    if names != m.drives {
+        return Err(bad(
+            &rp,
+            format!("holds drives {names:?}, part.json lists {:?}", m.drives),
+        ));
+    }
+    Ok(results)
 }
 
 /// Merges parts into the report a single `evaluate-odometry` over their drives writes.
@@ -298,10 +321,12 @@ pub fn merge(req: &MergeRequest) -> Result<Outcome, OdometryError> {
     let s = setup(&req.pipeline, None, req.rule, req.t_max_diff)?;
     let want_cfg = config_sha256(&s.cfg);
     let want_metric = metric_of(&s.rule, s.t_max_diff);
-    let mut results = Vec::new();
+    // First the manifests (small): every check before anything is written.
+    let mut manifests = Vec::new();
     let mut names: Option<(PathBuf, ReportNames)> = None;
+    let mut seen = std::collections::BTreeSet::new();
     for dir in &req.parts {
-        let (m, r) = read_part(dir)?;
+        let m = read_manifest(dir)?;
         let mp = dir.join("part.json");
         if m.version != env!("CARGO_PKG_VERSION") {
             return Err(bad(
@@ -332,19 +357,24 @@ pub fn merge(req: &MergeRequest) -> Result<Outcome, OdometryError> {
             Some(_) => {}
             None => names = Some((dir.clone(), m.names.clone())),
         }
-        results.extend(r);
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    for d in &results {
-        if !seen.insert(d.name.clone()) {
-            return Err(OdometryError::Config(format!(
-                "drive `{}` is in two parts; give each drive to one part",
-                d.name
-            )));
+        for d in &m.drives {
+            if !seen.insert(d.clone()) {
+                return Err(OdometryError::Config(format!(
+                    "drive `{d}` is in two parts; give each drive to one part"
+                )));
+            }
         }
+        manifests.push(m);
     }
     let (_, names) = names.expect("at least one part");
-    let inputs = req.parts.clone();
-    let staging = Staging::begin(&req.out, super::drive::OUTPUT, req.force, &inputs)?;
-    write_report(staging, &results, &s, &names, &req.out)
+    let staging = Staging::begin(&req.out, super::drive::OUTPUT, req.force, &req.parts)?;
+    // Then the results, one part at a time: the writer keeps each drive's tables, not its
+    // trajectories.
+    let mut report = ReportWriter::new(staging)?;
+    for (dir, m) in req.parts.iter().zip(&manifests) {
+        for d in read_results(dir, m)? {
+            report.add(d, &s.rule)?;
+        }
+    }
+    report.finish(&s, &names, &req.out)
 }

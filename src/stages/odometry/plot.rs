@@ -624,6 +624,8 @@ mod tests {
             name: "loop".into(),
             route: "loop".into(),
             t0: 0.0,
+            duration_s: 0.0,
+            distance_m: 0.0,
             gt: traj(|t| loop_at(t, 0.0)),
             class_seconds: BTreeMap::new(),
             methods,

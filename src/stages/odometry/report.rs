@@ -94,8 +94,8 @@ pub fn summary(
             json!({
                 "name": d.name,
                 "route": d.route,
-                "duration_s": d.gt.stamps.last().unwrap_or(&d.t0) - d.t0,
-                "distance_m": d.gt.distances().last().copied().unwrap_or(0.0),
+                "duration_s": d.duration_s,
+                "distance_m": d.distance_m,
                 "class_seconds": d.class_seconds,
                 "methods": d.methods.iter().map(method_json).collect::<Vec<_>>(),
                 "autolabel_segments": d.autolabels.len(),
