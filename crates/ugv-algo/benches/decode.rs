@@ -458,7 +458,7 @@ fn main() {
             }
             (None, raw) => {
                 let path = raw.clone().unwrap_or_else(|| {
-                    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(
+                    manifest_dir().join(
                         "../../../shared/realdata/velodyne-pcap/einride-vlp16-go/recording.bin",
                     )
                 });
@@ -557,4 +557,14 @@ fn main() {
             }
         }
     }
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

@@ -106,8 +106,7 @@ fn velodyne_decoder_same_points_and_times() {
         common::skip("UGVDATA_PYTHON is unset or has no velodyne_decoder");
         return;
     };
-    let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peer/velodyne_decoder_points.py");
+    let script = Path::new(&manifest_dir()).join("tests/peer/velodyne_decoder_points.py");
     let mut files: Vec<(PathBuf, Model)> =
         ["velodyne_example.pcap", "velodyne_vlp16.pcap", "my.pcap"]
             .iter()
@@ -218,4 +217,14 @@ fn velodyne_decoder_same_points_and_times() {
         }
     }
     eprintln!("velodyne_decoder: {total} points compared, max |xyz| {worst_mm:.4} mm, max |t| {worst_us:.3} µs");
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

@@ -1028,6 +1028,16 @@ impl LogReader for Ros1Bag {
 mod tests {
     use super::*;
 
+    /// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+    /// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+    /// checkout's fixtures; the compile-time value when run by hand.
+    #[allow(dead_code)]
+    fn manifest_dir() -> PathBuf {
+        std::env::var_os("CARGO_MANIFEST_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
+    }
+
     fn rec(fields: &[(&str, &[u8])], data: &[u8]) -> Vec<u8> {
         let mut h = Vec::new();
         for (k, v) in fields {
@@ -1171,7 +1181,7 @@ mod tests {
     /// The peer-written bags (Python rosbags, 13 chunks each: stored, lz4, bz2), so reads go
     /// through the read-ahead workers.
     fn peer_bags() -> Vec<(&'static str, Vec<u8>)> {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written");
+        let dir = Path::new(&manifest_dir()).join("../../fixtures/peer-written");
         ["ros1.bag", "ros1-lz4.bag", "ros1-bz2.bag"]
             .into_iter()
             .map(|n| (n, std::fs::read(dir.join(n)).unwrap()))

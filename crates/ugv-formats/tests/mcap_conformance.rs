@@ -12,7 +12,7 @@ use ugv_formats::mcapfile::{read_records, McapFile};
 use ugv_formats::{Filter, LogReader, Message};
 
 fn conformance_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/mcap/conformance")
+    Path::new(&manifest_dir()).join("../../fixtures/mcap/conformance")
 }
 
 fn mcap_files() -> Vec<PathBuf> {
@@ -432,12 +432,12 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         ),
         // 13 zstd chunks: read-ahead workers locate the chunks.
         (
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written/ros2.mcap"),
+            Path::new(&manifest_dir()).join("../../fixtures/peer-written/ros2.mcap"),
             3,
         ),
         // 12 lz4 chunks.
         (
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written/ros1.mcap"),
+            Path::new(&manifest_dir()).join("../../fixtures/peer-written/ros1.mcap"),
             0,
         ),
     ];
@@ -510,4 +510,14 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
             rep.damage[0].what
         );
     }
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

@@ -17,14 +17,14 @@ use ugv_formats::pcap::{
 use ugv_formats::{Error, Filter, Format, LogReader, ReadReport};
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    Path::new(&manifest_dir())
         .join("../../fixtures/pcap")
         .join(name)
 }
 
 /// `../shared/realdata/velodyne-pcap/<rel>`, or `None` (after saying so) when absent.
 fn shared(rel: &str) -> Option<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/realdata");
+    let root = Path::new(&manifest_dir()).join("../../../shared/realdata");
     if !root.is_dir() {
         println!(
             "skipping check of {rel}: ../shared is absent ({} not found)",
@@ -324,4 +324,14 @@ fn regression_lidar_first_record_damage_is_named_with_its_offset() {
             )
         );
     }
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

@@ -21,7 +21,7 @@ use ugv_formats::rosbag2::Rosbag2;
 use ugv_formats::{Connection, Encoding, Filter, Format, LogReader};
 
 fn dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/peer-written")
+    Path::new(&manifest_dir()).join("../../fixtures/peer-written")
 }
 
 fn expected() -> &'static J {
@@ -648,4 +648,14 @@ fn mcap_ros1_genpy_lz4() {
 #[test]
 fn mcap_ros2_zstd() {
     check_container("ros2.mcap");
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

@@ -10,7 +10,7 @@ use ugv_formats::ros1bag::Ros1Bag;
 use ugv_formats::{Filter, LogReader};
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures")
+    Path::new(&manifest_dir()).join("../../fixtures")
 }
 
 fn oracle(name: &str) -> serde_json::Value {
@@ -415,4 +415,14 @@ fn regression_info_trusts_index_over_damaged_chunk_header() {
             );
         }
     }
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

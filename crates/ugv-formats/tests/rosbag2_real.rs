@@ -15,12 +15,12 @@ use ugv_formats::rosbag2::Rosbag2;
 use ugv_formats::{DefinitionFormat, Encoding, Filter, Format, LogReader, Message, ReadReport};
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/rosbag2")
+    Path::new(&manifest_dir()).join("../../fixtures/rosbag2")
 }
 
 /// `/work/shared/realdata/ros2-bag/<rel>`, or `None` (with a note) when absent.
 fn shared(rel: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+    let p = Path::new(&manifest_dir())
         .join("../../../shared/realdata/ros2-bag")
         .join(rel);
     if p.exists() {
@@ -865,4 +865,14 @@ with Reader(Path(sys.argv[1])) as r:
     // rosbags orders by timestamp within a file, we by row id; the generator inserts in
     // time order, so the orders agree.
     assert_eq!(ours, theirs);
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

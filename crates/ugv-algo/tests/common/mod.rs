@@ -10,7 +10,7 @@ use ugv_formats::{Filter, LogReader, ReadReport};
 
 /// The repository root.
 pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    Path::new(&manifest_dir()).join("../..")
 }
 
 /// `fixtures/<rel>` in the repository.
@@ -119,4 +119,14 @@ pub fn read_velodyne_scans(path: &Path) -> Vec<Vec<(i64, Vec<u8>)>> {
         })
         .unwrap();
     scans
+}
+
+/// The package directory: cargo's CARGO_MANIFEST_DIR at run time, so a test binary reused from
+/// another checkout of the same sources (cargo's fingerprints ignore the path) reads this
+/// checkout's fixtures; the compile-time value when run by hand.
+#[allow(dead_code)]
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }
