@@ -26,3 +26,18 @@ impl DriveSpec {
         }
     }
 }
+
+/// A drive's directory name as sample keys, unit ids and work-unit store names use it: ASCII
+/// letters, digits, `_` and `-` kept, anything else `_` (WebDataset splits keys at the first
+/// dot).
+pub fn key_safe(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}

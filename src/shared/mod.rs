@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use crate::store::reader::StoreError;
 
-pub use drive_spec::DriveSpec;
+pub use drive_spec::{key_safe, DriveSpec};
 
 /// Why a drive's labels or scans cannot be read; the stages wrap it unchanged.
 #[derive(Debug, thiserror::Error)]

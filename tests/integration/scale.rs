@@ -517,6 +517,29 @@ fn run_unit_runs_a_plan_by_hand_skips_what_is_done_and_refuses_what_is_not_ready
         e.stderr
     );
     assert_eq!(std::fs::read_to_string(&not_plan).unwrap(), "{\"mine\": 1}");
+    // Files beside the plan that look like a temporary of it are the user's too.
+    let plan2 = root.join("PLAN2.json");
+    let theirs = root.join("PLAN2.json.tmp");
+    std::fs::write(&theirs, "theirs").unwrap();
+    ugv![
+        "plan",
+        "--pipeline",
+        &r,
+        "--drives",
+        &d[0],
+        "--work",
+        &work,
+        "--out",
+        &plan2
+    ]
+    .ok();
+    assert_eq!(std::fs::read_to_string(&theirs).unwrap(), "theirs");
+    let left: Vec<String> = std::fs::read_dir(root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("PLAN2.json.tmp."))
+        .collect();
+    assert!(left.is_empty(), "temporaries left: {left:?}");
 }
 
 /// The recipe of [`recipe`] with the odometry replay of the campus study (2 s pairs, for

@@ -521,7 +521,7 @@ fn open_drive(
         .ok()
         .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
         .unwrap_or_else(|| "drive".into());
-    let name = key_safe(&base);
+    let name = crate::shared::key_safe(&base);
     let split = split_of(spec, cfg, &name, &base)?;
     let dj = drive.dir.join("drive.json");
     let drive_json_sha256 = crate::hash::sha256_file(&dj).map_err(io_err(&dj))?.1;

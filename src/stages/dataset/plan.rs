@@ -145,19 +145,6 @@ impl Drops {
     }
 }
 
-/// Characters of a drive name kept in sample keys (WebDataset splits keys at the first dot).
-pub(super) fn key_safe(name: &str) -> String {
-    name.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
-}
-
 pub(super) fn label_sample(
     ctx: &DriveCtx,
     labels: &LabelSource,

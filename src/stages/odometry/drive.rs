@@ -302,17 +302,9 @@ pub(super) fn evaluate_drive_of(
     )
 }
 
-/// The inputs `--force` must never replace.
-pub(super) fn inputs_of(req: &Request, s: &Setup) -> Vec<PathBuf> {
-    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
-    inputs.push(req.pipeline.clone());
-    inputs.extend(s.label_file.clone());
-    inputs.extend(req.predictions.clone());
-    inputs
-}
-
-/// Evaluates every drive and writes the report directory.
-pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
+/// The drive form's start, for a report or a part (`kind`): the setup, the drives checked,
+/// the output staged.
+pub(super) fn begin(req: &Request, kind: OutputKind) -> Result<(Setup, Staging), OdometryError> {
     let s = setup(
         &req.pipeline,
         req.labels.as_deref(),
@@ -324,7 +316,22 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
             "no drives given (--drives DIR[@ROUTE]...)".into(),
         ));
     }
-    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs_of(req, &s))?;
+    let staging = Staging::begin(&req.out, kind, req.force, &inputs_of(req, &s))?;
+    Ok((s, staging))
+}
+
+/// The inputs `--force` must never replace.
+fn inputs_of(req: &Request, s: &Setup) -> Vec<PathBuf> {
+    let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
+    inputs.push(req.pipeline.clone());
+    inputs.extend(s.label_file.clone());
+    inputs.extend(req.predictions.clone());
+    inputs
+}
+
+/// Evaluates every drive and writes the report directory.
+pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
+    let (s, staging) = begin(req, OUTPUT)?;
     let mut report = ReportWriter::new(staging)?;
     for spec in &req.drives {
         report.add(evaluate_drive_of(req, &s, spec)?, &s.rule)?;

@@ -18,8 +18,8 @@ use ugv_algo::traj::metrics::{PairRule, Stats};
 use ugv_algo::traj::{Pose, Trajectory};
 
 use super::drive::{
-    evaluate_drive_of, inputs_of, setup, DriveResult, MethodResult, Outcome, ReportNames,
-    ReportWriter, Request,
+    begin, evaluate_drive_of, setup, DriveResult, MethodResult, Outcome, ReportNames, ReportWriter,
+    Request,
 };
 use super::quality::Direction;
 use super::standalone::{ApeStats, RpeStats};
@@ -206,18 +206,7 @@ pub struct PartOutcome {
 
 /// Evaluates `req`'s drives and writes their results as a part (no report).
 pub fn evaluate_part(req: &Request) -> Result<PartOutcome, OdometryError> {
-    let s = setup(
-        &req.pipeline,
-        req.labels.as_deref(),
-        req.rule,
-        req.t_max_diff,
-    )?;
-    if req.drives.is_empty() {
-        return Err(OdometryError::Config(
-            "no drives given (--drives DIR[@ROUTE]...)".into(),
-        ));
-    }
-    let staging = Staging::begin(&req.out, PART_OUTPUT, req.force, &inputs_of(req, &s))?;
+    let (s, staging) = begin(req, PART_OUTPUT)?;
     let results = req
         .drives
         .iter()

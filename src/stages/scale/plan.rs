@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::{Plan, ScaleError, Stage, Unit, PLAN_SCHEMA};
 use crate::config::PipelineConfig;
-use crate::shared::DriveSpec;
+use crate::shared::{key_safe, DriveSpec};
 
 /// What to plan.
 #[derive(Debug, Clone)]
@@ -76,23 +76,10 @@ fn logs_of(dir: &Path) -> Result<Vec<PathBuf>, ScaleError> {
     Ok(out)
 }
 
-/// A directory name as a unit id and store name (letters, digits, `_`, `-`).
-fn id_safe(name: &str) -> String {
-    name.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
-}
-
 fn name_of(dir: &Path) -> Result<String, ScaleError> {
     abs(dir)?
         .file_name()
-        .map(|n| id_safe(&n.to_string_lossy()))
+        .map(|n| key_safe(&n.to_string_lossy()))
         .ok_or_else(|| {
             ScaleError::Plan(format!("{}: a drive needs a directory name", dir.display()))
         })
@@ -117,6 +104,19 @@ impl Store {
             None => s(&self.dir),
         }
     }
+}
+
+/// One command's units: a part per group of drives (map) and their merge (reduce).
+struct MapReduce {
+    /// `dataset` or `odometry`: the unit ids' and directories' prefix.
+    name: &'static str,
+    /// The ugvdata command.
+    command: &'static str,
+    /// `--threads N` for commands that take it, on parts and the merge.
+    threads: Vec<String>,
+    /// Further arguments of the parts.
+    part_args: Vec<String>,
+    num_cpus: usize,
 }
 
 /// Makes the plan.
@@ -218,129 +218,77 @@ pub fn plan(req: &PlanRequest) -> Result<(Plan, PlanOutcome), ScaleError> {
     };
     let after =
         |g: &[Store]| -> Vec<String> { g.iter().filter_map(|s| s.made_by.clone()).collect() };
-    let mut dataset_out = None;
-    if has_dataset {
-        let mut parts = Vec::new();
+    let mut reduce = |mr: MapReduce| -> String {
+        let mut part_dirs = Vec::new();
         let mut part_ids = Vec::new();
         for g in &groups {
-            let id = format!("dataset-part-{}", g[0].name);
-            let out = work.join("parts").join("dataset").join(&g[0].name);
-            let mut args: Vec<String> = vec![
-                "build-dataset".into(),
-                "--pipeline".into(),
-                s(&pipeline),
-                "--part".into(),
-                "--drives".into(),
-            ];
-            args.extend(g.iter().map(Store::arg));
-            args.extend([
-                "--out".into(),
-                s(&out),
-                "--threads".into(),
-                cpus.to_string(),
-                "--force".into(),
-                "--json".into(),
-            ]);
-            args.extend(labels_args.clone());
-            if let Some(f) = &req.format {
-                args.extend(["--format".into(), f.clone()]);
-            }
-            units.push(Unit {
-                id: id.clone(),
-                kind: "dataset-part".into(),
-                stage: "map".into(),
-                args,
-                inputs: external(g),
-                outputs: vec![out.clone()],
-                after: after(g),
-                num_cpus: cpus,
-            });
-            parts.push(out);
-            map_ids.push(id.clone());
-            part_ids.push(id);
-        }
-        let out = work.join("dataset");
-        let mut args: Vec<String> = vec![
-            "build-dataset".into(),
-            "--pipeline".into(),
-            s(&pipeline),
-            "--merge".into(),
-        ];
-        args.extend(parts.iter().map(|p| s(p)));
-        args.extend([
-            "--out".into(),
-            s(&out),
-            "--threads".into(),
-            cpus.to_string(),
-            "--force".into(),
-            "--json".into(),
-        ]);
-        units.push(Unit {
-            id: "dataset-merge".into(),
-            kind: "dataset-merge".into(),
-            stage: "reduce".into(),
-            args,
-            inputs: vec![pipeline.clone()],
-            outputs: vec![out.clone()],
-            after: part_ids,
-            num_cpus: cpus,
-        });
-        reduce_ids.push("dataset-merge".to_string());
-        dataset_out = Some(s(&out));
-    }
-    let mut report_out = None;
-    if has_odometry {
-        let mut parts = Vec::new();
-        let mut part_ids = Vec::new();
-        for g in &groups {
-            let id = format!("odometry-part-{}", g[0].name);
-            let out = work.join("parts").join("odometry").join(&g[0].name);
-            let mut args: Vec<String> = vec![
-                "evaluate-odometry".into(),
-                "--pipeline".into(),
-                s(&pipeline),
-                "--part".into(),
-                "--drives".into(),
-            ];
+            let id = format!("{}-part-{}", mr.name, g[0].name);
+            let out = work.join("parts").join(mr.name).join(&g[0].name);
+            let mut args = vec![mr.command.into(), "--pipeline".into(), s(&pipeline)];
+            args.extend(["--part".into(), "--drives".into()]);
             args.extend(g.iter().map(Store::arg));
             args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
+            args.extend(mr.threads.clone());
             args.extend(labels_args.clone());
+            args.extend(mr.part_args.clone());
             units.push(Unit {
                 id: id.clone(),
-                kind: "odometry-part".into(),
+                kind: format!("{}-part", mr.name),
                 stage: "map".into(),
                 args,
                 inputs: external(g),
                 outputs: vec![out.clone()],
                 after: after(g),
-                num_cpus: 1,
+                num_cpus: mr.num_cpus,
             });
-            parts.push(out);
+            part_dirs.push(out);
             map_ids.push(id.clone());
             part_ids.push(id);
         }
-        let out = work.join("odometry");
-        let mut args: Vec<String> = vec![
-            "evaluate-odometry".into(),
-            "--pipeline".into(),
-            s(&pipeline),
-            "--merge".into(),
-        ];
-        args.extend(parts.iter().map(|p| s(p)));
+        let id = format!("{}-merge", mr.name);
+        let out = work.join(mr.name);
+        let mut args = vec![mr.command.into(), "--pipeline".into(), s(&pipeline)];
+        args.push("--merge".into());
+        args.extend(part_dirs.iter().map(|p| s(p)));
         args.extend(["--out".into(), s(&out), "--force".into(), "--json".into()]);
+        args.extend(mr.threads);
         units.push(Unit {
-            id: "odometry-merge".into(),
-            kind: "odometry-merge".into(),
+            id: id.clone(),
+            kind: id.clone(),
             stage: "reduce".into(),
             args,
             inputs: vec![pipeline.clone()],
             outputs: vec![out.clone()],
             after: part_ids,
-            num_cpus: 1,
+            num_cpus: mr.num_cpus,
         });
-        reduce_ids.push("odometry-merge".to_string());
-        report_out = Some(s(&out));
-    }
+        reduce_ids.push(id);
+        s(&out)
+    };
+    let threads = vec!["--threads".to_string(), cpus.to_string()];
+    let dataset_out = has_dataset.then(|| {
+        reduce(MapReduce {
+            name: "dataset",
+            command: "build-dataset",
+            threads: threads.clone(),
+            part_args: req
+                .format
+                .iter()
+                .flat_map(|f| ["--format".to_string(), f.clone()])
+                .collect(),
+            num_cpus: cpus,
+        })
+    });
+    // evaluate-odometry runs on one thread.
+    let report_out = has_odometry.then(|| {
+        reduce(MapReduce {
+            name: "odometry",
+            command: "evaluate-odometry",
+            threads: Vec::new(),
+            part_args: Vec::new(),
+            num_cpus: 1,
+        })
+    });
     if map_ids.is_empty() {
         return Err(ScaleError::Plan(format!(
             "{}: neither a [dataset] section nor an [odometry] section with sensors: nothing to do after ingest",
@@ -403,8 +351,25 @@ fn write_plan(out: &Path, plan: &Plan) -> Result<(), ScaleError> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| ScaleError::Io(dir.to_path_buf(), e))?;
     }
-    let tmp = out.with_extension("json.tmp");
+    // A name of this run's own, created new: never a file someone else has there.
+    let mut tmp = out.as_os_str().to_owned();
+    tmp.push(format!(".tmp.{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
     let text = serde_json::to_string_pretty(plan).expect("plan json") + "\n";
-    std::fs::write(&tmp, text).map_err(|e| ScaleError::Io(tmp.clone(), e))?;
+    let write = || -> std::io::Result<()> {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()
+    };
+    if let Err(e) = write() {
+        if e.kind() != std::io::ErrorKind::AlreadyExists {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        return Err(ScaleError::Io(tmp, e));
+    }
     std::fs::rename(&tmp, out).map_err(|e| ScaleError::Io(out.to_path_buf(), e))
 }
