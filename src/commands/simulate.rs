@@ -26,7 +26,7 @@ pub struct SimulateArgs {
     /// Which world.
     #[arg(long, value_enum, default_value = "corridor")]
     world: WorldArg,
-    /// Campus route: `training` (little off-road) or `unseen` (about half off-road).
+    /// Campus route: `training` (mostly pavement, a short off-road spur) or `unseen` (about half off-road).
     #[arg(long, default_value = "training")]
     route: String,
     /// Drive length in seconds.

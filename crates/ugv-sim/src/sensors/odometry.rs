@@ -51,8 +51,9 @@ pub struct WheelOdometry {
 
 /// Standard deviations the wheel odometry reports (measured on pavement).
 pub const WHEEL_SIGMA_V: f64 = 0.02;
-/// Reported yaw-rate standard deviation (rad/s).
-pub const WHEEL_SIGMA_W: f64 = 0.01;
+/// Reported yaw-rate standard deviation (rad/s): honest for the pavement skid, an error
+/// correlated over ~0.3 s, so 15 readings at 50 Hz are not 15 independent ones.
+pub const WHEEL_SIGMA_W: f64 = 0.5;
 
 impl WheelOdometry {
     /// Starts at `s`.
@@ -74,15 +75,18 @@ impl WheelOdometry {
     /// Integrates one step of `dt` seconds of the true motion `s`.
     pub fn step(&mut self, s: &State, dt: f64, off_road: bool) {
         // Slip: an Ornstein–Uhlenbeck excess wheel speed, around +25 % off-road, ~0 on pavement.
+        // Skid: the yaw rate a skid-steer base reads from its wheels is poor even on pavement
+        // (track scrub in every turn), a fast OU error its covariance reports; off-road worse.
         let (mean, sd, skid_sd) = if off_road {
             (0.25, 0.15, 0.12)
         } else {
-            (0.0, 0.01, 0.002)
+            (0.0, 0.01, 0.06)
         };
-        let tau = 0.8;
+        let (tau, skid_tau) = (0.8, 0.3);
         self.slip +=
             (mean - self.slip) * dt / tau + sd * (2.0 * dt / tau).sqrt() * self.rng.normal();
-        self.skid += -self.skid * dt / tau + skid_sd * (2.0 * dt / tau).sqrt() * self.rng.normal();
+        self.skid +=
+            -self.skid * dt / skid_tau + skid_sd * (2.0 * dt / skid_tau).sqrt() * self.rng.normal();
         let v = s.v * (1.005 + self.slip.max(-0.1));
         let w = s.w * 0.995 + 1.5e-4 * s.v + self.skid + 0.002 * self.rng.normal();
         let e = &mut self.est;
@@ -147,7 +151,8 @@ impl VisualOdometry {
         let step = (fwd * fwd + left * left).sqrt();
         let st = (0.004 + 0.01 * step) * factor;
         let sy = (0.0015 + 0.01 * dyaw.abs()) * factor;
-        let fwd_m = fwd * 0.995 + st * self.rng.normal();
+        // Monocular scale drifts: 3 % short, which the covariance does not report.
+        let fwd_m = fwd * 0.97 + st * self.rng.normal();
         let left_m = left + st * self.rng.normal();
         let dyaw_m = dyaw + sy * self.rng.normal();
         let e = &mut self.est;

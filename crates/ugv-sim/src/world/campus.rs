@@ -1,6 +1,7 @@
 //! An outdoor campus: industrial buildings and sheds in the west, a parking lot with rows of
 //! cars and lamp posts in the middle, vegetation on uneven ground in the east. Two routes as
-//! in the seed study: `training` (little off-road) and `unseen` (about half off-road).
+//! in the seed study: `training` (mostly pavement, one short spur off-road: about 6 % of the
+//! time) and `unseen` (about half off-road).
 
 use super::{Region, Rig, World, WorldKind};
 use crate::rng::Rng;
@@ -21,10 +22,15 @@ pub const ROUTES: [&str; 2] = ["training", "unseen"];
 
 fn route_points(name: &str) -> Option<Vec<[f64; 2]>> {
     match name {
+        // Mostly pavement, as the study's training route: a loop through the industrial area
+        // and the parking lot with one short spur past the off-road edge (x = 100), so that
+        // the classifier sees vegetation and the rigid EKF's slip stays a small share.
         "training" => Some(vec![
             [-120.0, -40.0],
-            [108.0, -40.0],
-            [108.0, 40.0],
+            [106.0, -40.0],
+            [106.0, -24.0],
+            [60.0, -24.0],
+            [60.0, 40.0],
             [-120.0, 40.0],
         ]),
         "unseen" => Some(vec![
@@ -282,7 +288,7 @@ mod tests {
         let t = build("training", 1).unwrap();
         let u = build("unseen", 1).unwrap();
         let (st, su) = (off_road_share(&t), off_road_share(&u));
-        assert!(st > 0.05 && st < 0.2, "training {st}");
+        assert!(st > 0.02 && st < 0.08, "training {st}");
         assert!(su > 0.4 && su < 0.6, "unseen {su}");
         assert!(build("nowhere", 1).is_err());
         assert_eq!(u.route_name, "unseen");
