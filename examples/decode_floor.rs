@@ -16,8 +16,8 @@ use std::time::Instant;
 use polars::prelude::*;
 use rayon::prelude::*;
 use ugvdata::config::dataset::{DatasetConfig, JpegScaling};
+use ugvdata::shared::camera::{self, CameraIndex, FrameKind};
 use ugvdata::shared::scans::ScanSource;
-use ugvdata::stages::dataset::camera::{self, CameraIndex, FrameKind};
 use ugvdata::store::reader::Drive;
 
 fn main() -> anyhow::Result<()> {

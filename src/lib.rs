@@ -6,8 +6,10 @@
 
 pub mod config;
 pub mod dataset_manifest;
+pub mod dataset_samples;
 pub mod hash;
 pub mod mapped;
+pub mod models;
 pub mod output;
 pub mod shared;
 pub mod stages;

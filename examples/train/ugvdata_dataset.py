@@ -49,13 +49,19 @@ def schedule(keys, seed, epoch, fraction, camera_share):
 class UgvDataset(_Base):
     """One split of a ugvdata dataset or release directory."""
 
-    def __init__(self, root, split="train", epoch=0, condition="both", schedule=True, to_tensor=None):
+    def __init__(self, root, split="train", epoch=0, condition="both", schedule=True, to_tensor=None,
+                 normalisation=None):
+        """`normalisation` ({channel: {mean, std}}) replaces the dataset's own stats.json: a
+        model trained elsewhere is fed inputs normalised with its training split's moments
+        (its contract's `normalisation`), not with those of the data it is scored on."""
         self.root = Path(root)
         self.manifest = json.loads((self.root / "manifest.json").read_text())
         if self.manifest.get("schema") != "ugvdata/dataset/1":
             raise ValueError(f"{self.root}/manifest.json: not a ugvdata dataset manifest")
-        stats = json.loads((self.root / "stats.json").read_text())
-        self.channels = stats["normalisation"]["channels"]
+        if normalisation is None:
+            stats = json.loads((self.root / "stats.json").read_text())
+            normalisation = stats["normalisation"]["channels"]
+        self.channels = normalisation
         if split not in self.manifest["splits"]:
             raise ValueError(f"no split {split!r} (splits: {', '.join(self.manifest['splits'])})")
         self.split = split

@@ -8,7 +8,7 @@ use anyhow::Context;
 use ugvdata::exit;
 use ugvdata::stages::dataset;
 
-use super::term::{print_json, print_out};
+use super::term::{print_json, print_out, with_threads};
 
 /// Arguments of `build-dataset`.
 #[derive(clap::Args)]
@@ -100,21 +100,6 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
     let o = with_threads(a.threads, || dataset::build(&req))?
         .with_context(|| format!("building dataset {}", a.out.display()))?;
     finish(&o, a.json)
-}
-
-/// Runs `f` on `threads` workers when given, else on rayon's default pool.
-fn with_threads<T: Send>(
-    threads: Option<usize>,
-    f: impl FnOnce() -> T + Send,
-) -> anyhow::Result<T> {
-    Ok(match threads {
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build()
-            .context("starting worker threads")?
-            .install(f),
-        None => f(),
-    })
 }
 
 fn finish(o: &dataset::BuildOutcome, json: bool) -> anyhow::Result<i32> {

@@ -2,6 +2,7 @@
 
 use clap::Subcommand;
 
+mod classify;
 mod dataset;
 mod demo;
 mod info;
@@ -11,6 +12,7 @@ mod odometry;
 mod release;
 mod scale;
 mod simulate;
+mod steering;
 mod term;
 mod verify;
 
@@ -27,6 +29,11 @@ pub enum Command {
     /// Score odometry and fusion against ground truth: replay the EKF over drives, or compare two trajectory files.
     #[command(name = "evaluate-odometry")]
     EvaluateOdometry(odometry::OdoArgs),
+    /// Run trained steering networks over a dataset: both sensors, camera failed, LiDAR failed.
+    #[command(name = "evaluate-steering")]
+    EvaluateSteering(steering::SteeringArgs),
+    /// Classify drives' camera frames into environment classes with a scene model (predictions CSV).
+    Classify(classify::ClassifyArgs),
     /// Publish a built dataset as a versioned, checksummed, documented release (staged, verified, then renamed).
     Release(release::ReleaseArgs),
     /// Check a release (or a dataset directory) byte for byte: SHA256SUMS, manifest, every shard re-read.
@@ -51,6 +58,8 @@ pub fn run(cmd: Command) -> anyhow::Result<i32> {
         Command::Ingest(a) => ingest::run(a),
         Command::BuildDataset(a) => dataset::run(a),
         Command::EvaluateOdometry(a) => odometry::run(a),
+        Command::EvaluateSteering(a) => steering::run(a),
+        Command::Classify(a) => classify::run(a),
         Command::Release(a) => release::run(a),
         Command::Verify(a) => verify::run(a),
         Command::Simulate(a) => simulate::run(a),

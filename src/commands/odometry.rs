@@ -95,6 +95,14 @@ pub struct OdoArgs {
     /// Classifier predictions CSV (time_s,class[,confidence[,drive]]) instead of --labels.
     #[arg(long, conflicts_with = "labels")]
     predictions: Option<PathBuf>,
+    /// Scene classifier (ONNX, examples/train/train_classifier.py) run over each drive's camera
+    /// frames: EASF selects λ from it (`easf_classifier`, beside `easf` when --labels is given,
+    /// with the classifier's accuracy against the labels).
+    #[arg(long, conflicts_with = "predictions", value_name = "MODEL")]
+    classifier: Option<PathBuf>,
+    /// The classifier looks at most at one frame per this many seconds (the study: 15 Hz).
+    #[arg(long, default_value_t = 1.0 / 15.0, value_name = "SECONDS")]
+    classify_every: f64,
     /// Write a part (the map step: each drive's results, no report) for --drives.
     #[arg(long, requires = "drives")]
     part: bool,
@@ -235,6 +243,8 @@ fn drive(a: &OdoArgs, rule: PairRule) -> anyhow::Result<i32> {
         out: out.clone(),
         labels: a.labels.clone(),
         predictions: a.predictions.clone(),
+        classifier: a.classifier.clone(),
+        classify_every_s: a.classify_every,
         rule,
         t_max_diff: a.t_max_diff,
         force: a.force,

@@ -48,3 +48,19 @@ pub fn seconds_bar(enabled: bool, what: &str, seconds: f64) -> ProgressBar {
     bar.set_prefix(what.to_string());
     bar
 }
+
+/// Runs `f` on a pool of `threads` rayon workers (the global pool when None).
+pub fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> T + Send,
+) -> anyhow::Result<T> {
+    use anyhow::Context as _;
+    Ok(match threads {
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()
+            .context("starting worker threads")?
+            .install(f),
+        None => f(),
+    })
+}

@@ -15,6 +15,7 @@
 //!    Dropping an unpublished `Staging` removes its directory.
 
 pub mod cleanup;
+pub mod figure;
 pub mod lock;
 pub mod rename;
 pub mod sweep;

@@ -1,11 +1,10 @@
 //! Camera frames of a drive store: a time index for alignment, and decoding + resizing of
-//! only the frames that end up in a sample.
+//! only the frames a stage uses (build-dataset's samples, the scene classifier's frames).
 
 use ugv_algo::resize::resize_bilinear;
 
-use super::config::{JpegScaling, StreamClock};
-use super::BuildError;
-use crate::shared::DataError;
+use super::DataError;
+use crate::config::dataset::{JpegScaling, StreamClock};
 use crate::store::blob::BlobRef;
 use crate::store::kind::Kind;
 use crate::store::manifest::Stream;
@@ -49,18 +48,18 @@ pub struct CameraIndex {
 
 impl CameraIndex {
     /// Reads the index columns of a camera stream.
-    pub fn load(drive: &Drive, stream: &Stream, clock: StreamClock) -> Result<Self, BuildError> {
+    pub fn load(drive: &Drive, stream: &Stream, clock: StreamClock) -> Result<Self, DataError> {
         let raw = match stream.kind {
             Kind::CompressedImage => false,
             Kind::Image => true,
             k => {
-                return Err(BuildError::Data(DataError::Drive {
+                return Err(DataError::Drive {
                     path: drive.dir.clone(),
                     detail: format!(
                         "camera stream `{}` holds {k} rows; expected Image or CompressedImage",
                         stream.topic
                     ),
-                }))
+                })
             }
         };
         let mut cols = vec![
@@ -106,13 +105,13 @@ impl CameraIndex {
                     layouts.len() - 1
                 }
                 None => {
-                    return Err(BuildError::Data(DataError::Drive {
+                    return Err(DataError::Drive {
                         path: drive.dir.clone(),
                         detail: format!(
                             "camera stream `{}` changes its image layout more than 65,535 times",
                             stream.topic
                         ),
-                    }))
+                    })
                 }
             };
             layout.push(k as u16);

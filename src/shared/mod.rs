@@ -1,9 +1,11 @@
 //! What more than one stage reads from a drive store: the drive on the command line, steering
 //! and environment labels, LiDAR scans. Stages import these from here, never from each other.
 
+pub mod camera;
 pub mod drive_spec;
 pub mod labels;
 pub mod scans;
+pub mod scene;
 
 use std::path::PathBuf;
 
@@ -51,4 +53,19 @@ impl From<crate::store::blob::BlobError> for DataError {
     fn from(e: crate::store::blob::BlobError) -> Self {
         DataError::Store(StoreError::Blob(e))
     }
+}
+
+/// A progress bar over `len` samples headed `what`, or a hidden one when `show` is false
+/// (not a terminal, or `--json`).
+pub fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    indicatif::ProgressBar::new(len).with_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} samples {{per_sec}} eta {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    )
 }

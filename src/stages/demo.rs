@@ -332,6 +332,8 @@ impl Demo<'_> {
                 out: rep_dir.clone(),
                 labels: d.campus().then(|| raw.join("regions.geojson")),
                 predictions: None,
+                classifier: None,
+                classify_every_s: 1.0 / 15.0,
                 // The study's 10 s pairs, shortened for demo drives too short to hold them.
                 rule: (self.seconds < 30.0).then(|| ugv_algo::traj::metrics::PairRule {
                     delta: self.seconds / 3.0,

@@ -1,5 +1,6 @@
 //! Pipeline stages: orchestration of readers, algorithms and the store.
 
+pub mod classify;
 pub mod dataset;
 pub mod demo;
 pub mod info;
@@ -9,3 +10,4 @@ pub mod odometry;
 pub mod release;
 pub mod scale;
 pub mod simulate;
+pub mod steering;

@@ -6,6 +6,7 @@ mod dataset;
 mod info;
 mod ingest;
 mod lidar;
+mod models;
 mod odometry;
 mod odometry_stream;
 mod payloads;

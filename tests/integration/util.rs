@@ -297,6 +297,18 @@ pub fn corridor_recipe() -> PathBuf {
 /// A simulated corridor drive (camera at 1/4 resolution) ingested with the corridor recipe
 /// into `root/<tag>`; returns the drive store.
 pub fn corridor_store(root: &Path, tag: &str, seconds: &str, seed: &str) -> PathBuf {
+    corridor_store_at(root, tag, seconds, seed, "4")
+}
+
+/// [`corridor_store`] with the camera rendered at 1/`subsample` resolution (2: the
+/// simulator's default, which the shipped models were trained on).
+pub fn corridor_store_at(
+    root: &Path,
+    tag: &str,
+    seconds: &str,
+    seed: &str,
+    subsample: &str,
+) -> PathBuf {
     let sim = root.join(format!("sim-{tag}"));
     ugv![
         "simulate",
@@ -307,7 +319,7 @@ pub fn corridor_store(root: &Path, tag: &str, seconds: &str, seed: &str) -> Path
         "--seed",
         seed,
         "--camera-subsample",
-        "4",
+        subsample,
         "--out",
         sim,
     ]

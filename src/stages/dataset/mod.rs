@@ -8,7 +8,6 @@
 //! are written in sample order, so output is byte-identical on any thread count. Everything
 //! is written to a temporary directory that is renamed into place when complete.
 
-pub mod camera;
 mod finish;
 mod meta;
 pub mod part;
@@ -37,11 +36,12 @@ use crate::dataset_manifest::{
     Skew, SourceEntry, SplitEntry, Tool,
 };
 use crate::output::{OutputError, OutputKind, Staging};
+use crate::shared::camera::{self, CameraIndex};
 use crate::shared::labels::{self, Intervals, Regions, Steering, Track, STEERING_CLASSES};
+use crate::shared::progress_bar;
 use crate::shared::{scans, DataError};
 use crate::store::kind::Kind;
 use crate::store::reader::{Drive, StoreError};
-use camera::CameraIndex;
 use config::{
     DatasetConfig, EnvironmentSource, Input, JpegScaling, Label, RangeFormat, Rebalance, SplitBy,
     Trigger,
@@ -653,20 +653,6 @@ fn inputs_hash<D: DriveMeta>(
 
 /// The JPEG decoder whose pixels the dataset holds: part of the inputs hash and the manifest,
 /// since another JPEG library could round the reduced IDCT differently.
-/// A progress bar on stderr counting samples, or a hidden one.
-fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
-    if !show {
-        return indicatif::ProgressBar::hidden();
-    }
-    indicatif::ProgressBar::new(len).with_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} samples {{per_sec}} eta {{eta}}"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    )
-}
-
 fn jpeg_decoder(cfg: &DatasetConfig) -> String {
     match cfg.camera.jpeg_scaling {
         JpegScaling::None => "zune-jpeg 0.5 (full size) + Pillow-exact BILINEAR".into(),

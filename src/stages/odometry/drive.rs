@@ -43,6 +43,10 @@ pub struct Request {
     pub labels: Option<PathBuf>,
     /// Classifier predictions CSV.
     pub predictions: Option<PathBuf>,
+    /// Scene classifier (ONNX) run over each drive's camera frames: EASF picks λ from it.
+    pub classifier: Option<PathBuf>,
+    /// The classifier looks at most at one frame per this many seconds.
+    pub classify_every_s: f64,
     /// Overrides the config's RPE pairing.
     pub rule: Option<PairRule>,
     /// Association tolerance (s) when `rule` overrides the config.
@@ -118,6 +122,21 @@ pub struct DriveResult {
     pub autolabels: Vec<(f64, f64, String, f64)>,
     /// Wall-distance scores by direction of travel, when configured.
     pub quality: Option<BTreeMap<String, super::quality::Direction>>,
+    /// The scene classifier's agreement with the labels, when both were given.
+    pub classifier: Option<ClassifierScore>,
+}
+
+/// How often the scene classifier agrees with the label source, over its frames.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct ClassifierScore {
+    /// Frames classified.
+    pub frames: usize,
+    /// Frames that have a label.
+    pub labelled: usize,
+    /// Share of labelled frames whose class is the label's.
+    pub accuracy: f64,
+    /// confusion[label][predicted], in the environment's class order.
+    pub confusion: Vec<Vec<usize>>,
 }
 
 /// Environment class (and confidence) at a time.
@@ -252,12 +271,14 @@ pub(super) struct Setup {
     pub(super) t_max_diff: f64,
     pub(super) sync: SyncMethod,
     pub(super) label_file: Option<PathBuf>,
+    pub(super) classifier: Option<crate::models::TractModel>,
 }
 
 /// Reads the pipeline's `[odometry]` section and resolves the pairing and label file.
 pub(super) fn setup(
     pipeline_path: &Path,
     labels: Option<&Path>,
+    classifier: Option<&Path>,
     rule: Option<PairRule>,
     t_max_diff: f64,
 ) -> Result<Setup, OdometryError> {
@@ -276,12 +297,34 @@ pub(super) fn setup(
         SyncMethod::Nearest
     };
     let label_file = label_path(labels, cfg.environment.path.as_deref(), pipeline_path);
+    let classifier = match classifier {
+        None => None,
+        Some(p) => {
+            let m = crate::models::load(p, crate::models::Task::Scene)
+                .map_err(|e| OdometryError::Config(e.to_string()))?;
+            let classes = crate::models::Model::contract(&m)
+                .classes
+                .clone()
+                .unwrap_or_default();
+            if classes != cfg.environment.classes {
+                return Err(OdometryError::Config(format!(
+                    "{}: the classifier's classes are [{}], [odometry.environment] of {} has [{}]",
+                    p.display(),
+                    classes.join(", "),
+                    pipeline_path.display(),
+                    cfg.environment.classes.join(", ")
+                )));
+            }
+            Some(m)
+        }
+    };
     Ok(Setup {
         cfg,
         rule,
         t_max_diff,
         sync,
         label_file,
+        classifier,
     })
 }
 
@@ -299,6 +342,7 @@ pub(super) fn evaluate_drive_of(
         s.sync,
         s.label_file.as_deref(),
         req.predictions.as_deref(),
+        s.classifier.as_ref().map(|m| (m, req.classify_every_s)),
     )
 }
 
@@ -308,6 +352,7 @@ pub(super) fn begin(req: &Request, kind: OutputKind) -> Result<(Setup, Staging),
     let s = setup(
         &req.pipeline,
         req.labels.as_deref(),
+        req.classifier.as_deref(),
         req.rule,
         req.t_max_diff,
     )?;
@@ -326,6 +371,7 @@ fn inputs_of(req: &Request, s: &Setup) -> Vec<PathBuf> {
     inputs.push(req.pipeline.clone());
     inputs.extend(s.label_file.clone());
     inputs.extend(req.predictions.clone());
+    inputs.extend(req.classifier.clone());
     inputs
 }
 
@@ -340,6 +386,7 @@ pub fn evaluate(req: &Request) -> Result<Outcome, OdometryError> {
         pipeline: req.pipeline.display().to_string(),
         labels: s.label_file.as_ref().map(|p| p.display().to_string()),
         predictions: req.predictions.as_ref().map(|p| p.display().to_string()),
+        classifier: req.classifier.as_ref().map(|p| p.display().to_string()),
     };
     report.finish(&s, &names, &req.out)
 }
@@ -353,6 +400,9 @@ pub struct ReportNames {
     pub labels: Option<String>,
     /// The predictions CSV, when one was used.
     pub predictions: Option<String>,
+    /// The scene classifier, when one ran.
+    #[serde(default)]
+    pub classifier: Option<String>,
 }
 
 /// Writes a report directory one drive at a time: each drive's TUM files and plots as it
@@ -485,6 +535,7 @@ fn evaluate_drive(
     sync: SyncMethod,
     labels: Option<&Path>,
     predictions: Option<&Path>,
+    classifier: Option<(&crate::models::TractModel, f64)>,
 ) -> Result<DriveResult, OdometryError> {
     let drive = Drive::open(&spec.dir)?;
     let name = drive_name(&spec.dir);
@@ -538,6 +589,36 @@ fn evaluate_drive(
     } else {
         Classes::None
     };
+    let scene = match classifier {
+        None => None,
+        Some((m, every_s)) => {
+            let frames = crate::shared::scene::classify_drive(&drive, m, every_s)
+                .map_err(|e| OdometryError::Config(e.to_string()))?;
+            // The class selects λ, as in the study: blending α with the confidence (what
+            // --predictions does) leaves slipping wheels a weight of 1 − c off-road, which
+            // tripled the unseen route's error (docs/models.md).
+            Some(
+                frames
+                    .into_iter()
+                    .map(|f| (f.time_ns, f.class, 1.0))
+                    .collect::<Vec<_>>(),
+            )
+        }
+    };
+    let classifier_score = match (&scene, &classes) {
+        (Some(p), c) if !matches!(c, Classes::None) => Some(agreement(p, c, env.classes.len())),
+        _ => None,
+    };
+    // Without labels, the classifier's classes are also the drive's (time per class, errors
+    // per class); `easf` then needs labels, `easf_classifier` is the classifier's.
+    let labelled = !matches!(classes, Classes::None);
+    let (classes, scene) = match (classes, scene) {
+        (Classes::None, Some(p)) => (
+            Classes::Predictions(p.clone()),
+            Some(Classes::Predictions(p)),
+        ),
+        (c, p) => (c, p.map(Classes::Predictions)),
+    };
     let class_name = |c: usize| env.classes[c].clone();
     let mut class_seconds: BTreeMap<String, f64> = BTreeMap::new();
     for w in gt.stamps.windows(2) {
@@ -560,7 +641,7 @@ fn evaluate_drive(
             .map_err(|e| OdometryError::Config(format!("{}: {e}", spec.dir.display())))
     };
     let default_l = cfg.default_lambda();
-    let lambda_at = |t: f64| -> Vec<f64> {
+    let lambda_of = |classes: &Classes, t: f64| -> Vec<f64> {
         match classes.at((t * 1e9).round() as i64) {
             Some((c, conf)) => {
                 let l = cfg
@@ -576,12 +657,24 @@ fn evaluate_drive(
             None => default_l.clone(),
         }
     };
-    let has_classes = !matches!(classes, Classes::None) && !cfg.configurations.is_empty();
+    let lambda_at = |t: f64| lambda_of(&classes, t);
+    let scene_lambda_at = |t: f64| lambda_of(scene.as_ref().unwrap_or(&Classes::None), t);
+    let has_configs = !cfg.configurations.is_empty();
+    let has_classes = !matches!(classes, Classes::None) && has_configs;
     let input = MethodInput {
         cfg,
         sources: &sources,
         run: &run,
-        lambda_at: if has_classes { Some(&lambda_at) } else { None },
+        lambda_at: if labelled && has_configs {
+            Some(&lambda_at)
+        } else {
+            None
+        },
+        classifier_lambda_at: if scene.is_some() && has_configs {
+            Some(&scene_lambda_at)
+        } else {
+            None
+        },
     };
     let mut trajs = Vec::new();
     for m in METHODS {
@@ -660,7 +753,31 @@ fn evaluate_drive(
         methods,
         autolabels,
         quality,
+        classifier: classifier_score,
     })
+}
+
+/// The classifier's frames scored against the label source at their times.
+fn agreement(pred: &[(i64, usize, f64)], labels: &Classes, n: usize) -> ClassifierScore {
+    let mut confusion = vec![vec![0usize; n]; n];
+    let (mut labelled, mut agree) = (0, 0);
+    for &(t, c, _) in pred {
+        if let Some((l, _)) = labels.at(t) {
+            labelled += 1;
+            agree += usize::from(l == c);
+            confusion[l][c] += 1;
+        }
+    }
+    ClassifierScore {
+        frames: pred.len(),
+        labelled,
+        accuracy: if labelled == 0 {
+            f64::NAN
+        } else {
+            agree as f64 / labelled as f64
+        },
+        confusion,
+    }
 }
 
 /// Per segment of `segment_s`, the class whose configuration (run on the whole drive) has

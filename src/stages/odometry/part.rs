@@ -112,6 +112,8 @@ struct DrivePart {
     methods: Vec<MethodPart>,
     autolabels: Vec<(f64, f64, String, f64)>,
     quality: Option<BTreeMap<String, Direction>>,
+    #[serde(default)]
+    classifier: Option<super::drive::ClassifierScore>,
 }
 
 impl DrivePart {
@@ -140,6 +142,7 @@ impl DrivePart {
                 .collect(),
             autolabels: d.autolabels.clone(),
             quality: d.quality.clone(),
+            classifier: d.classifier.clone(),
         }
     }
 
@@ -168,6 +171,7 @@ impl DrivePart {
                 .collect(),
             autolabels: self.autolabels,
             quality: self.quality,
+            classifier: self.classifier,
         }
     }
 }
@@ -225,6 +229,7 @@ pub fn evaluate_part(req: &Request) -> Result<PartOutcome, OdometryError> {
             pipeline: req.pipeline.display().to_string(),
             labels: s.label_file.as_ref().map(|p| p.display().to_string()),
             predictions: req.predictions.as_ref().map(|p| p.display().to_string()),
+            classifier: req.classifier.as_ref().map(|p| p.display().to_string()),
         },
         drives: results.iter().map(|d| d.name.clone()).collect(),
         results_sha256: crate::hash::sha256_hex(&bytes),
@@ -307,7 +312,7 @@ pub fn merge(req: &MergeRequest) -> Result<Outcome, OdometryError> {
         ));
     }
     // The label file is the parts' (named in part.json), not looked up again.
-    let s = setup(&req.pipeline, None, req.rule, req.t_max_diff)?;
+    let s = setup(&req.pipeline, None, None, req.rule, req.t_max_diff)?;
     let want_cfg = config_sha256(&s.cfg);
     let want_metric = metric_of(&s.rule, s.t_max_diff);
     // First the manifests (small): every check before anything is written.

@@ -100,6 +100,7 @@ pub fn summary(
                 "methods": d.methods.iter().map(method_json).collect::<Vec<_>>(),
                 "autolabel_segments": d.autolabels.len(),
                 "driving_quality": d.quality,
+                "classifier": d.classifier,
             })
         })
         .collect();
@@ -109,6 +110,7 @@ pub fn summary(
         "pipeline": names.pipeline,
         "labels": names.labels,
         "predictions": names.predictions,
+        "classifier": names.classifier,
         "metric": {
             "delta": rule.delta,
             "delta_unit": rule.unit.name(),

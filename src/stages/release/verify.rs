@@ -126,45 +126,9 @@ pub fn read_tar(bytes: &[u8]) -> Result<Vec<String>, (Option<String>, String)> {
                 )),
             };
         }
-        let octal = |f: &[u8]| -> Option<u64> {
-            let s = std::str::from_utf8(f)
-                .ok()?
-                .trim_matches(|c: char| c == '\0' || c == ' ');
-            u64::from_str_radix(s, 8).ok()
-        };
-        let sum: u64 = h
-            .iter()
-            .enumerate()
-            .map(|(i, &b)| {
-                if (148..156).contains(&i) {
-                    32
-                } else {
-                    b as u64
-                }
-            })
-            .sum();
-        if octal(&h[148..156]) != Some(sum) {
-            return Err((
-                last,
-                format!("byte {off}: tar header checksum does not match its bytes"),
-            ));
-        }
-        if &h[257..262] != b"ustar" {
-            return Err((last, format!("byte {off}: not a ustar header")));
-        }
-        let size = octal(&h[124..136])
-            .ok_or((last.clone(), format!("byte {off}: bad size field")))?
-            as usize;
-        let cstr = |f: &[u8]| {
-            String::from_utf8_lossy(&f[..f.iter().position(|&b| b == 0).unwrap_or(f.len())])
-                .into_owned()
-        };
-        let (prefix, name) = (cstr(&h[345..500]), cstr(&h[0..100]));
-        let name = if prefix.is_empty() {
-            name
-        } else {
-            format!("{prefix}/{name}")
-        };
+        let header = crate::dataset_samples::parse_tar_header(h.try_into().expect("512 bytes"))
+            .map_err(|d| (last.clone(), format!("byte {off}: {d}")))?;
+        let (name, size) = (header.name, header.size as usize);
         let end = off + 512 + size.div_ceil(512) * 512;
         if end > bytes.len() {
             return Err((
@@ -175,13 +139,10 @@ pub fn read_tar(bytes: &[u8]) -> Result<Vec<String>, (Option<String>, String)> {
                 ),
             ));
         }
-        if h[156] == b'0' || h[156] == 0 {
+        if header.regular {
             // WebDataset: the key is the name up to the first dot of the last path component.
-            let base_start = name.rfind('/').map_or(0, |i| i + 1);
-            let key = match name[base_start..].find('.') {
-                Some(d) => name[..base_start + d].to_string(),
-                None => name.clone(),
-            };
+            let key = crate::dataset_samples::split_name(&name)
+                .map_or_else(|| name.clone(), |(k, _)| k.to_string());
             if keys.last() != Some(&key) {
                 if keys.contains(&key) {
                     return Err((

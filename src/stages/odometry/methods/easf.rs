@@ -8,14 +8,23 @@ pub struct Easf;
 
 impl OdometryMethod for Easf {
     fn estimate(&self, input: &MethodInput) -> Result<Vec<Estimate>, OdometryError> {
-        let Some(lambda_at) = input.lambda_at else {
-            return Ok(Vec::new());
-        };
-        let f = (input.run)(&|t, k| lambda_at(t)[k])?;
-        Ok(vec![Estimate {
-            name: "easf".into(),
-            traj: fused_traj(&f),
-            counts: Some(counts(input.cfg, &f)),
-        }])
+        let mut out = Vec::new();
+        // `easf`: λ from the labels (or, alone, the classifier); `easf_classifier`: λ from
+        // the classifier beside the labels, so a report shows both.
+        for (name, lambda_at) in [
+            ("easf", input.lambda_at),
+            ("easf_classifier", input.classifier_lambda_at),
+        ] {
+            let Some(lambda_at) = lambda_at else {
+                continue;
+            };
+            let f = (input.run)(&|t, k| lambda_at(t)[k])?;
+            out.push(Estimate {
+                name: name.into(),
+                traj: fused_traj(&f),
+                counts: Some(counts(input.cfg, &f)),
+            });
+        }
+        Ok(out)
     }
 }

@@ -30,6 +30,8 @@ pub struct MethodInput<'a> {
     pub run: &'a Runner<'a>,
     /// λ at a time (s), when the drive has classes and configurations.
     pub lambda_at: Option<&'a dyn Fn(f64) -> Vec<f64>>,
+    /// λ at a time from the scene classifier, when one ran beside the labels.
+    pub classifier_lambda_at: Option<&'a dyn Fn(f64) -> Vec<f64>>,
 }
 
 /// One estimated trajectory of a method.

@@ -1,0 +1,154 @@
+//! Trained models run offline: ONNX files with a contract in their metadata, run by tract
+//! (pure Rust, built by cargo alone). [`Model`] is the extension point: another runtime is
+//! another implementation of it. Batches are fixed-size and padded, so a sample's output
+//! does not depend on which thread ran it or what else was in its batch.
+
+pub mod contract;
+pub mod input;
+pub mod onnx;
+
+use std::path::{Path, PathBuf};
+
+pub use contract::{Contract, Task};
+pub use onnx::TractModel;
+
+/// Samples per inference call; the last batch of a run is padded with zeros.
+pub const BATCH: usize = 16;
+
+/// Why a model cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The file cannot be read or is not ONNX tract can load.
+    #[error("{}: {detail}", path.display())]
+    Load {
+        /// The model file.
+        path: PathBuf,
+        /// What failed.
+        detail: String,
+    },
+    /// The contract is missing, malformed, or does not match the graph.
+    #[error("{}: {detail}", path.display())]
+    Contract {
+        /// The model file.
+        path: PathBuf,
+        /// What does not match, naming the input and both shapes.
+        detail: String,
+    },
+    /// The model is for another task than the command's.
+    #[error("{}: a {found:?} model, but this command needs a {expected:?} model", path.display())]
+    Task {
+        /// The model file.
+        path: PathBuf,
+        /// What the command needs.
+        expected: Task,
+        /// What the contract says.
+        found: Task,
+    },
+    /// Inference failed.
+    #[error("{}: inference: {detail}", path.display())]
+    Run {
+        /// The model file.
+        path: PathBuf,
+        /// tract's message.
+        detail: String,
+    },
+}
+
+/// A loaded model: run a batch of [`BATCH`] samples, inputs in the contract's order.
+pub trait Model: Send + Sync {
+    /// The model's contract.
+    fn contract(&self) -> &Contract;
+    /// The file it came from.
+    fn path(&self) -> &Path;
+    /// Runs one full batch: `inputs[i]` holds BATCH × the i-th input's sample size values;
+    /// returns the first output, BATCH × its sample size values.
+    fn run_batch(&self, inputs: &[Vec<f32>]) -> Result<Vec<f32>, ModelError>;
+
+    /// Values per sample of input `i`.
+    fn input_len(&self, i: usize) -> usize {
+        self.contract().inputs[i]
+            .sample_dims()
+            .map(|d| d.iter().product())
+            .unwrap_or(0)
+    }
+
+    /// Values per sample of the first output.
+    fn output_len(&self) -> usize {
+        self.contract().outputs[0]
+            .sample_dims()
+            .map(|d| d.iter().product())
+            .unwrap_or(0)
+    }
+}
+
+/// Keeps freed activation buffers in the heap for reuse. The CLI fixes glibc's mmap
+/// threshold at 128 KiB (tune_malloc), so every intermediate tensor of a network (megabytes)
+/// was a fresh mmap, zeroed by the kernel, and a munmap: a third of the time in system calls.
+/// A command that runs a model raises the threshold; only the model's buffers are that size.
+fn keep_large_buffers() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter (it takes the allocator's own lock).
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
+    }
+}
+
+/// Loads an ONNX model for `task`.
+pub fn load(path: &Path, task: Task) -> Result<TractModel, ModelError> {
+    keep_large_buffers();
+    let m = TractModel::load(path)?;
+    if m.contract().task != task {
+        return Err(ModelError::Task {
+            path: path.to_path_buf(),
+            expected: task,
+            found: m.contract().task,
+        });
+    }
+    Ok(m)
+}
+
+/// Runs `n` samples through `model` in batches of [`BATCH`], in parallel (rayon): `fill(i,
+/// inputs)` writes sample `i`'s values into one slice per input. Returns `n` × output values.
+pub fn run_all<F>(model: &dyn Model, n: usize, fill: F) -> Result<Vec<f32>, ModelError>
+where
+    F: Fn(usize, &mut [&mut [f32]]) -> Result<(), ModelError> + Sync,
+{
+    use rayon::prelude::*;
+    let lens: Vec<usize> = (0..model.contract().inputs.len())
+        .map(|i| model.input_len(i))
+        .collect();
+    let out_len = model.output_len();
+    // Input buffers are reused across the batches a worker takes (map_init), and zeroed
+    // before each: a padded tail and a zeroed (failed) input are zeros, never stale values.
+    let batches: Vec<Vec<f32>> = (0..n.div_ceil(BATCH))
+        .into_par_iter()
+        .map_init(
+            || {
+                lens.iter()
+                    .map(|l| vec![0.0f32; l * BATCH])
+                    .collect::<Vec<_>>()
+            },
+            |inputs, b| {
+                for v in inputs.iter_mut() {
+                    v.fill(0.0);
+                }
+                for k in 0..BATCH {
+                    let i = b * BATCH + k;
+                    if i >= n {
+                        break;
+                    }
+                    let mut slices: Vec<&mut [f32]> = inputs
+                        .iter_mut()
+                        .zip(&lens)
+                        .map(|(v, l)| &mut v[k * l..(k + 1) * l])
+                        .collect();
+                    fill(i, &mut slices)?;
+                }
+                let out = model.run_batch(inputs)?;
+                let used = (n - b * BATCH).min(BATCH);
+                Ok(out[..used * out_len].to_vec())
+            },
+        )
+        .collect::<Result<_, ModelError>>()?;
+    Ok(batches.concat())
+}

@@ -1,0 +1,537 @@
+//! The shipped models (fixtures/models/) run by tract: onnxruntime as the oracle, the
+//! study's findings on drives simulated with seeds never used in training, contract errors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::util::*;
+
+fn model(name: &str) -> PathBuf {
+    fixtures().join("models").join(name)
+}
+
+const STEERING: [&str; 3] = ["netemb.onnx", "netconemb.onnx", "netgated.onnx"];
+
+/// CI's venv with onnxruntime (tests/python/requirements.txt); None without UGVDATA_PYTHON.
+fn python() -> Option<String> {
+    let py = std::env::var("UGVDATA_PYTHON").ok()?;
+    let ok = Command::new(&py)
+        .args(["-c", "import onnxruntime, webdataset, pyarrow, PIL, numpy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "UGVDATA_PYTHON={py} lacks onnxruntime (tests/python/requirements.txt)"
+    );
+    Some(py)
+}
+
+/// The corridor recipe keeping every sample (evaluation scores all of them).
+fn eval_recipe(d: &Dir) -> PathBuf {
+    let text = std::fs::read_to_string(corridor_recipe()).unwrap();
+    let text = text.replace("rebalance = \"downsample\"", "rebalance = \"none\"");
+    assert!(text.contains("rebalance = \"none\""));
+    d.write("eval-corridor.toml", text)
+}
+
+/// A held-out corridor drive at the training drives' camera detail, as a dataset.
+fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
+    let store = corridor_store_at(d.path(), &format!("store-{seed}"), seconds, seed, "2");
+    let ds = d.join(format!("ds-{seed}"));
+    ugv![
+        "build-dataset",
+        "--pipeline",
+        eval_recipe(d),
+        "--drives",
+        store,
+        "--out",
+        ds,
+        "--format",
+        "webdataset"
+    ]
+    .ok();
+    ds
+}
+
+fn steering_report(d: &Dir, ds: &Path, out: &str, threads: &str) -> (PathBuf, serde_json::Value) {
+    let rep = d.join(out);
+    let mut c = ugv![
+        "evaluate-steering",
+        "--dataset",
+        ds,
+        "--out",
+        rep,
+        "--threads",
+        threads,
+        "--model"
+    ];
+    for m in STEERING {
+        c = c.arg(model(m));
+    }
+    c.ok();
+    let r = read_json(rep.join("report.json"));
+    (rep, r)
+}
+
+fn overall<'a>(r: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    r["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == name)
+        .unwrap_or_else(|| panic!("no model {name} in {r}"))
+}
+
+#[test]
+fn steering_models_steer_a_held_out_drive_as_the_study_finds() {
+    let d = Dir::new();
+    let ds = held_out_dataset(&d, "60", "4242");
+    let (rep, r) = steering_report(&d, &ds, "rep", "2");
+    assert_eq!(r["schema"], "ugvdata/steering-report/1");
+    assert!(r["samples"].as_u64().unwrap() > 500, "{}", r["samples"]);
+    let g = overall(&r, "netgated");
+    let rmse = |m: &serde_json::Value, c: &str| m["overall"][c]["rmse"].as_f64().unwrap();
+    let mean = g["mean_predictor"]["rmse"].as_f64().unwrap();
+    // Both sensors: at most half the error of always predicting the training mean.
+    assert!(
+        rmse(g, "both") <= 0.5 * mean,
+        "NetGated {} vs mean {mean}",
+        rmse(g, "both")
+    );
+    // One sensor failed: still better than the mean predictor.
+    assert!(
+        rmse(g, "camera_failed") < mean,
+        "camera failed {} vs {mean}",
+        rmse(g, "camera_failed")
+    );
+    assert!(
+        rmse(g, "lidar_failed") < mean,
+        "LiDAR failed {} vs {mean}",
+        rmse(g, "lidar_failed")
+    );
+    for m in STEERING {
+        let name = m.trim_end_matches(".onnx");
+        let o = overall(&r, name);
+        assert!(rmse(o, "both") < mean, "{name}: {o}");
+    }
+    for c in ["both", "camera_failed", "lidar_failed"] {
+        assert!(
+            rep.join(format!("plots/store-4242-{c}.png")).is_file(),
+            "{c}"
+        );
+    }
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    for name in [
+        "netemb",
+        "netconemb",
+        "netgated",
+        "camera failed",
+        "LiDAR failed",
+    ] {
+        assert!(md.contains(name), "report.md lacks {name}:\n{md}");
+    }
+    // The predictions are the same on one thread as on two, byte for byte.
+    let (rep1, _) = steering_report(&d, &ds, "rep1", "1");
+    assert_eq!(
+        std::fs::read(rep.join("predictions.parquet")).unwrap(),
+        std::fs::read(rep1.join("predictions.parquet")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read(rep.join("report.json")).unwrap(),
+        std::fs::read(rep1.join("report.json")).unwrap()
+    );
+    let v = validator_of("steering-report.schema.json");
+    crate::schemas::assert_valid(&v, &r, "steering report.json");
+}
+
+fn validator_of(name: &str) -> jsonschema::Validator {
+    crate::schemas::validator(name)
+}
+
+#[test]
+fn tract_matches_onnxruntime_on_every_shipped_model() {
+    let Some(py) = python() else {
+        eprintln!("skipped: UGVDATA_PYTHON is not set (onnxruntime is the oracle)");
+        return;
+    };
+    let d = Dir::new();
+    let store = corridor_store(d.path(), "c", "14", "9191");
+    let ds = d.join("ds");
+    ugv![
+        "build-dataset",
+        "--pipeline",
+        eval_recipe(&d),
+        "--drives",
+        store,
+        "--out",
+        ds,
+        "--format",
+        "webdataset"
+    ]
+    .ok();
+    let (rep, _) = steering_report(&d, &ds, "rep", "2");
+    let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_models.py");
+    for m in STEERING {
+        let v = Cmd::new(&py)
+            .arg(&check)
+            .arg("steering")
+            .arg(model(m))
+            .arg(&ds)
+            .arg(&rep)
+            .ok()
+            .json();
+        assert!(v["compared"].as_u64().unwrap() >= 300, "{m}: {v}");
+        assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{m}: {v}");
+    }
+    // The classifier: frames of a campus drive as build-dataset makes them, against the
+    // lines `classify --every 0` writes for the same frames.
+    let sim = d.join("campus");
+    ugv![
+        "simulate",
+        "--world",
+        "campus",
+        "--route",
+        "unseen",
+        "--seconds",
+        "12",
+        "--seed",
+        "9192",
+        "--out",
+        sim
+    ]
+    .ok();
+    let cstore = d.join("campus-store");
+    let env_recipe =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-environment.toml");
+    ugv![
+        "ingest",
+        sim.join("drive.bag"),
+        "--pipeline",
+        env_recipe,
+        "--out",
+        cstore
+    ]
+    .ok();
+    let text = std::fs::read_to_string(&env_recipe)
+        .unwrap()
+        .replace("every_s = 0.5", "every_s = 0.1");
+    let recipe = d.write(
+        "env.toml",
+        text.replace("rebalance = \"downsample\"", "rebalance = \"none\""),
+    );
+    let cds = d.join("cds");
+    ugv![
+        "build-dataset",
+        "--pipeline",
+        recipe,
+        "--drives",
+        format!("{}@unseen", cstore.display()),
+        "--labels",
+        sim.join("regions.geojson"),
+        "--out",
+        cds,
+        "--format",
+        "webdataset"
+    ]
+    .ok();
+    let csv = d.join("pred.csv");
+    ugv![
+        "classify",
+        "--model",
+        model("scene.onnx"),
+        "--drives",
+        cstore,
+        "--every",
+        "0",
+        "--out",
+        csv
+    ]
+    .ok();
+    let v = Cmd::new(&py)
+        .arg(&check)
+        .arg("scene")
+        .arg(model("scene.onnx"))
+        .arg(&cds)
+        .arg(&csv)
+        .ok()
+        .json();
+    assert!(v["compared"].as_u64().unwrap() >= 100, "{v}");
+    assert!(v["max_abs_diff"].as_f64().unwrap() <= 1e-4, "{v}");
+    assert_eq!(v["class_agreement"], 1.0, "{v}");
+}
+
+#[test]
+fn classifier_selects_lambda_on_the_unseen_route() {
+    let d = Dir::new();
+    let sim = d.join("sim");
+    ugv![
+        "simulate",
+        "--world",
+        "campus",
+        "--route",
+        "unseen",
+        "--seconds",
+        "240",
+        "--seed",
+        "4243",
+        "--out",
+        sim
+    ]
+    .ok();
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml");
+    let store = d.join("unseen");
+    ugv![
+        "ingest",
+        sim.join("drive.bag"),
+        "--pipeline",
+        recipe,
+        "--out",
+        store
+    ]
+    .ok();
+    let rep = d.join("rep");
+    ugv![
+        "evaluate-odometry",
+        "--pipeline",
+        recipe,
+        "--drives",
+        format!("{}@unseen", store.display()),
+        "--labels",
+        sim.join("regions.geojson"),
+        "--classifier",
+        model("scene.onnx"),
+        "--classify-every",
+        "0.2",
+        "--out",
+        rep
+    ]
+    .ok();
+    let r = read_json(rep.join("report.json"));
+    let c = &r["drives"][0]["classifier"];
+    assert!(c["accuracy"].as_f64().unwrap() >= 0.9, "classifier: {c}");
+    assert!(c["labelled"].as_u64().unwrap() > 1000, "{c}");
+    let mean = |m: &str| {
+        r["routes"][0]["methods"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["method"] == m)
+            .unwrap_or_else(|| panic!("no {m}"))["rpe_trans_m"]["mean"]
+            .as_f64()
+            .unwrap()
+    };
+    let (ekf, easf, easf_c) = (mean("rigid_ekf"), mean("easf"), mean("easf_classifier"));
+    assert!(
+        easf_c < ekf,
+        "EASF with the classifier {easf_c} vs rigid EKF {ekf}"
+    );
+    assert!(
+        easf_c <= 1.15 * easf,
+        "EASF with the classifier {easf_c} vs with labels {easf}"
+    );
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    assert!(
+        md.contains("easf_classifier") && md.contains("classifier"),
+        "{md}"
+    );
+}
+
+#[test]
+fn a_model_that_does_not_fit_is_refused_by_name() {
+    let d = Dir::new();
+    let store = corridor_store(d.path(), "c", "4", "5");
+    // A dataset at another image size: the model's `rgb` input does not fit it.
+    let text = std::fs::read_to_string(eval_recipe(&d)).unwrap();
+    let small = d.write(
+        "small.toml",
+        text.replace("width = 160", "width = 80")
+            .replace("height = 120", "height = 60"),
+    );
+    let ds = d.join("ds");
+    ugv![
+        "build-dataset",
+        "--pipeline",
+        small,
+        "--drives",
+        store,
+        "--out",
+        ds,
+        "--format",
+        "webdataset"
+    ]
+    .ok();
+    let e = ugv![
+        "evaluate-steering",
+        "--model",
+        model("netgated.onnx"),
+        "--dataset",
+        ds,
+        "--out",
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
+    assert!(
+        e.contains("`rgb`") && e.contains("3×120×160") && e.contains("3×60×80"),
+        "{e}"
+    );
+    assert!(!d.join("r").exists());
+    // The scene model is not a steering model.
+    let e = ugv![
+        "evaluate-steering",
+        "--model",
+        model("scene.onnx"),
+        "--dataset",
+        ds,
+        "--out",
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("Scene") && e.contains("Steering"), "{e}");
+    // A file that is not ONNX, and an ONNX without a contract.
+    let junk = d.write("junk.onnx", "not a model");
+    let e = ugv![
+        "evaluate-steering",
+        "--model",
+        junk,
+        "--dataset",
+        ds,
+        "--out",
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("junk.onnx") && e.contains("ONNX"), "{e}");
+    let bare = model("no-contract.onnx");
+    let e = ugv![
+        "evaluate-steering",
+        "--model",
+        bare,
+        "--dataset",
+        ds,
+        "--out",
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("ugvdata.contract"), "{e}");
+    // classify never overwrites a file it did not write.
+    let mine = d.write("mine.csv", "my notes\n");
+    let e = ugv![
+        "classify",
+        "--model",
+        model("scene.onnx"),
+        "--drives",
+        d.join("c"),
+        "--out",
+        &mine
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("not overwritten"), "{e}");
+    assert_eq!(std::fs::read_to_string(&mine).unwrap(), "my notes\n");
+}
+
+/// Mean RPE of each method on a drive simulated (odometry only) on `route`.
+fn route_means(d: &Dir, route: &str, seed: &str) -> std::collections::BTreeMap<String, f64> {
+    let sim = d.join(format!("sim-{route}"));
+    ugv![
+        "simulate",
+        "--world",
+        "campus",
+        "--route",
+        route,
+        "--seconds",
+        "600",
+        "--seed",
+        seed,
+        "--odometry-only",
+        "--out",
+        sim
+    ]
+    .ok();
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml");
+    let store = d.join(route);
+    ugv![
+        "ingest",
+        sim.join("drive.bag"),
+        "--pipeline",
+        recipe,
+        "--out",
+        store
+    ]
+    .ok();
+    let rep = d.join(format!("rep-{route}"));
+    ugv![
+        "evaluate-odometry",
+        "--pipeline",
+        recipe,
+        "--drives",
+        format!("{}@{route}", store.display()),
+        "--labels",
+        sim.join("regions.geojson"),
+        "--out",
+        rep
+    ]
+    .ok();
+    let r = read_json(rep.join("report.json"));
+    r["routes"][0]["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["method"].as_str().unwrap().to_string(),
+                m["rpe_trans_m"]["mean"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Issue #19: the training route reproduces the study's Table 1 (fusion helps where the
+/// wheels do not slip), the unseen route its Table 2. Until #19 the training route ran 80 m
+/// through the off-road area and the rigid EKF was four times worse than VO there.
+#[test]
+fn regression_training_route_orders_the_methods_as_the_studys_table_1() {
+    let d = Dir::new();
+    let t = route_means(&d, "training", "5");
+    let (w, vo, ekf, easf) = (t["wheel"], t["vo"], t["rigid_ekf"], t["easf"]);
+    assert!(easf <= ekf && ekf < vo && vo < w, "training: {t:?}");
+    assert!(w > 1.5 * vo, "training: wheel ≫ VO: {t:?}");
+    assert!(ekf < 1.6 * easf, "training: rigid EKF close to EASF: {t:?}");
+    let u = route_means(&d, "unseen", "5");
+    let (w, vo, ekf, easf) = (u["wheel"], u["vo"], u["rigid_ekf"], u["easf"]);
+    assert!(easf < vo && vo < ekf && ekf < w, "unseen: {u:?}");
+}
+
+#[test]
+fn shipped_contracts_validate_and_name_their_task() {
+    use ugvdata::models::Model as _;
+    let v = validator_of("model-contract.schema.json");
+    for (m, task) in [
+        ("netemb.onnx", ugvdata::models::Task::Steering),
+        ("netconemb.onnx", ugvdata::models::Task::Steering),
+        ("netgated.onnx", ugvdata::models::Task::Steering),
+        ("scene.onnx", ugvdata::models::Task::Scene),
+    ] {
+        let loaded = ugvdata::models::load(&model(m), task).unwrap_or_else(|e| panic!("{m}: {e}"));
+        let doc = serde_json::to_value(loaded.contract()).unwrap();
+        crate::schemas::assert_valid(&v, &doc, m);
+        assert!(
+            Path::new(&model(m)).with_extension("card.json").is_file(),
+            "{m} has no card"
+        );
+    }
+    let scene = ugvdata::models::load(&model("scene.onnx"), ugvdata::models::Task::Scene).unwrap();
+    assert_eq!(
+        scene.contract().classes.as_deref(),
+        Some(
+            &[
+                "industrial".to_string(),
+                "parking_lot".into(),
+                "off_road".into()
+            ][..]
+        )
+    );
+}
