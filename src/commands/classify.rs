@@ -1,5 +1,6 @@
 //! `ugvdata classify`: the scene classifier over drives' camera frames → predictions CSV.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
@@ -77,6 +78,7 @@ pub fn run(a: ClassifyArgs) -> anyhow::Result<i32> {
         out: a.out.clone(),
         every_s: a.every,
         force: a.force,
+        progress: !a.json && std::io::stderr().is_terminal(),
     };
     let o = with_threads(a.threads, || classify::run(&req))?
         .with_context(|| format!("classifying frames into {}", a.out.display()))?;

@@ -86,6 +86,7 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
         labels: a.labels,
         force: a.force,
         progress,
+        keep_all: false,
     };
     if a.part {
         let o = with_threads(a.threads, || dataset::part::build_part(&req))?

@@ -4,8 +4,9 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use ugvdata::exit;
-use ugvdata::stages::steering;
+use ugvdata::stages::{dataset, steering};
 
 use super::term::{print_json, print_out, with_threads};
 
@@ -14,7 +15,9 @@ use super::term::{print_json, print_out, with_threads};
 #[command(after_help = "Examples:\n  \
 ugvdata evaluate-steering --model fixtures/models/netgated.onnx --dataset datasets/held-out --out reports/steer\n  \
 ugvdata evaluate-steering --model fixtures/models/netemb.onnx fixtures/models/netconemb.onnx \\\n      \
-fixtures/models/netgated.onnx --dataset releases/corridor-steering-1.0.0 --split test --out reports/compare --json\n\n\
+fixtures/models/netgated.onnx --dataset releases/corridor-steering-1.0.0 --split test --out reports/compare --json\n  \
+ugvdata evaluate-steering --model fixtures/models/netgated.onnx --pipeline pipelines/corridor-steering.toml \\\n      \
+--drives drives/c7 --out reports/c7   # samples made from the drive store, every scan\n\n\
 Each model (ONNX with a steering contract, see docs/models.md) runs over every sample of the \
 dataset's WebDataset shards three times: both sensors, camera failed (normalised image zeroed), \
 LiDAR failed (range image zeroed). report.md is the comparison table (RMSE, MAE, left/straight/\
@@ -26,8 +29,15 @@ pub struct SteeringArgs {
     #[arg(long, num_args = 1.., required = true, value_name = "MODEL")]
     model: Vec<PathBuf>,
     /// Dataset or release directory (build-dataset's output, with WebDataset shards).
-    #[arg(long)]
-    dataset: PathBuf,
+    #[arg(long, required_unless_present = "pipeline", conflicts_with_all = ["pipeline", "drives"])]
+    dataset: Option<PathBuf>,
+    /// Pipeline whose [dataset] recipe makes the samples from --drives (every scan: the
+    /// recipe's rebalancing is not applied).
+    #[arg(long, requires = "drives")]
+    pipeline: Option<PathBuf>,
+    /// Drive stores (from `ugvdata ingest`), DIR[@ROUTE], with --pipeline.
+    #[arg(long, num_args = 1.., requires = "pipeline")]
+    drives: Vec<String>,
     /// Only these splits (default: every split).
     #[arg(long, num_args = 1.., value_name = "SPLIT")]
     split: Vec<String>,
@@ -45,17 +55,75 @@ pub struct SteeringArgs {
     json: bool,
 }
 
+/// A dataset made from drive stores for one evaluation, removed when it is done.
+struct Samples(PathBuf);
+
+impl Drop for Samples {
+    fn drop(&mut self) {
+        // Our own directory (a hidden name beside --out, created by this run).
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The samples to score: --dataset, or a dataset built from --drives with --pipeline's
+/// recipe into a hidden directory beside --out (every scan, WebDataset only).
+fn samples_of(a: &SteeringArgs, progress: bool) -> anyhow::Result<(PathBuf, Option<Samples>)> {
+    if let Some(d) = &a.dataset {
+        return Ok((d.clone(), None));
+    }
+    let pipeline = a
+        .pipeline
+        .clone()
+        .context("give --dataset DS or --pipeline P --drives D...")?;
+    let name = a
+        .out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = a
+        .out
+        .with_file_name(format!(".{name}.samples-{}", std::process::id()));
+    let guard = Samples(dir.clone());
+    let req = dataset::BuildRequest {
+        pipeline,
+        drives: a
+            .drives
+            .iter()
+            .map(|d| dataset::DriveSpec::parse(d))
+            .collect(),
+        out: dir.clone(),
+        format: dataset::shards::FormatSet::parse("webdataset").expect("a format name"),
+        labels: None,
+        force: false,
+        progress,
+        keep_all: true,
+    };
+    with_threads(a.threads, || dataset::build(&req))?
+        .with_context(|| format!("making the samples of {}", a.drives.join(", ")))?;
+    Ok((dir, Some(guard)))
+}
+
 /// Runs the evaluation.
 pub fn run(a: SteeringArgs) -> anyhow::Result<i32> {
+    let progress = !a.json && std::io::stderr().is_terminal();
+    let (dataset, _samples) = samples_of(&a, progress)?;
     let req = steering::Request {
-        models: a.model,
-        dataset: a.dataset,
-        splits: a.split,
-        out: a.out,
+        models: a.model.clone(),
+        dataset,
+        origin: a.pipeline.as_ref().map(|p| {
+            format!(
+                "drives {} with the recipe of {} (every scan)",
+                a.drives.join(" "),
+                p.display()
+            )
+        }),
+        splits: a.split.clone(),
+        out: a.out.clone(),
         force: a.force,
-        progress: !a.json && std::io::stderr().is_terminal(),
+        progress,
     };
-    let o = with_threads(a.threads, || steering::run(&req))??;
+    let o = with_threads(a.threads, || steering::run(&req))?
+        .with_context(|| format!("evaluating steering into {}", a.out.display()))?;
     if a.json {
         print_json(&o)?;
         return Ok(exit::OK);

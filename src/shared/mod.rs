@@ -55,15 +55,15 @@ impl From<crate::store::blob::BlobError> for DataError {
     }
 }
 
-/// A progress bar over `len` samples headed `what`, or a hidden one when `show` is false
-/// (not a terminal, or `--json`).
-pub fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+/// A progress bar over `len` `unit`s (samples, frames) headed `what`, or a hidden one when
+/// `show` is false (not a terminal, or `--json`).
+pub fn progress_bar(show: bool, len: u64, what: &str, unit: &str) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }
     indicatif::ProgressBar::new(len).with_style(
         indicatif::ProgressStyle::with_template(&format!(
-            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} samples {{per_sec}} eta {{eta}}"
+            "{{spinner}} {what} [{{bar:30}}] {{pos}}/{{len}} {unit} {{per_sec}} eta {{eta}}"
         ))
         .expect("valid template")
         .progress_chars("=> "),

@@ -68,11 +68,13 @@ pub fn pick_frames(times: &[i64], every_ns: i64) -> Vec<usize> {
     out
 }
 
-/// Classifies the frames of `drive`'s camera stream, at most one per `every_s` seconds.
+/// Classifies the frames of `drive`'s camera stream, at most one per `every_s` seconds;
+/// `done(classified, of)` is called after each chunk (a progress bar).
 pub fn classify_drive(
     drive: &Drive,
     model: &dyn Model,
     every_s: f64,
+    done: &dyn Fn(usize, usize),
 ) -> Result<Vec<FrameClass>, SceneError> {
     let streams = drive.streams_with_role(Role::Camera);
     let Some((_, stream)) = streams.first() else {
@@ -124,6 +126,7 @@ pub fn classify_drive(
                 confidence: conf as f64,
             });
         }
+        done(out.len(), picked.len());
     }
     Ok(out)
 }

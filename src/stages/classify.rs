@@ -55,6 +55,8 @@ pub struct Request {
     pub every_s: f64,
     /// Replace an earlier CSV of this command.
     pub force: bool,
+    /// Show progress (frames of the drive being classified).
+    pub progress: bool,
 }
 
 /// The `--json` summary.
@@ -140,7 +142,13 @@ pub fn run(req: &Request) -> Result<Outcome, ClassifyError> {
     for spec in &req.drives {
         let drive = Drive::open(&spec.dir)?;
         let name = drive_name(&spec.dir);
-        let preds = classify_drive(&drive, &model, req.every_s)?;
+        let bar =
+            crate::shared::progress_bar(req.progress, 0, &format!("classify {name}"), "frames");
+        let preds = classify_drive(&drive, &model, req.every_s, &|n, of| {
+            bar.set_length(of as u64);
+            bar.set_position(n as u64);
+        })?;
+        bar.finish_and_clear();
         for p in &preds {
             counts[p.class] += 1;
             text += &format!(

@@ -305,6 +305,7 @@ impl Demo<'_> {
                 labels: d.campus().then(|| raw.join("regions.geojson")),
                 force: true,
                 progress: false,
+                keep_all: false,
             })?;
             let splits: Vec<String> = o.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
             let dropped: u64 = o.dropped.values().sum();

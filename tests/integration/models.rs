@@ -170,6 +170,31 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
     ]
     .ok();
     let (rep, _) = steering_report(&d, &ds, "rep", "2");
+    // The drive-store form makes the same samples (every scan) and gives the same predictions,
+    // leaving nothing of its own beside the report.
+    let mut c = ugv![
+        "evaluate-steering",
+        "--pipeline",
+        corridor_recipe(),
+        "--drives",
+        &store,
+        "--out",
+        d.join("rep-p"),
+        "--model"
+    ];
+    for m in STEERING {
+        c = c.arg(model(m));
+    }
+    c.ok();
+    assert_eq!(
+        std::fs::read(rep.join("predictions.parquet")).unwrap(),
+        std::fs::read(d.join("rep-p/predictions.parquet")).unwrap()
+    );
+    assert!(
+        !d.names().iter().any(|n| n.contains("samples")),
+        "{:?}",
+        d.names()
+    );
     let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_models.py");
     for m in STEERING {
         let v = Cmd::new(&py)
@@ -263,32 +288,8 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
 #[test]
 fn classifier_selects_lambda_on_the_unseen_route() {
     let d = Dir::new();
-    let sim = d.join("sim");
-    ugv![
-        "simulate",
-        "--world",
-        "campus",
-        "--route",
-        "unseen",
-        "--seconds",
-        "240",
-        "--seed",
-        "4243",
-        "--out",
-        sim
-    ]
-    .ok();
-    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml");
-    let store = d.join("unseen");
-    ugv![
-        "ingest",
-        sim.join("drive.bag"),
-        "--pipeline",
-        recipe,
-        "--out",
-        store
-    ]
-    .ok();
+    let (sim, store) = campus_drive(&d, "unseen", "240", "4243", false);
+    let recipe = campus_odometry();
     let rep = d.join("rep");
     ugv![
         "evaluate-odometry",
@@ -433,35 +434,54 @@ fn a_model_that_does_not_fit_is_refused_by_name() {
     assert_eq!(std::fs::read_to_string(&mine).unwrap(), "my notes\n");
 }
 
-/// Mean RPE of each method on a drive simulated (odometry only) on `route`.
-fn route_means(d: &Dir, route: &str, seed: &str) -> std::collections::BTreeMap<String, f64> {
-    let sim = d.join(format!("sim-{route}"));
-    ugv![
+fn campus_odometry() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml")
+}
+
+/// A campus drive on `route` simulated (optionally odometry only) and ingested with the
+/// campus odometry recipe: (simulation directory, drive store).
+fn campus_drive(
+    d: &Dir,
+    route: &str,
+    seconds: &str,
+    seed: &str,
+    odometry_only: bool,
+) -> (PathBuf, PathBuf) {
+    let sim = d.join(format!("sim-{route}-{seed}"));
+    let mut c = ugv![
         "simulate",
         "--world",
         "campus",
         "--route",
         route,
         "--seconds",
-        "600",
+        seconds,
         "--seed",
         seed,
-        "--odometry-only",
         "--out",
         sim
-    ]
-    .ok();
-    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-odometry.toml");
+    ];
+    if odometry_only {
+        c = c.arg("--odometry-only");
+    }
+    c.ok();
     let store = d.join(route);
     ugv![
         "ingest",
         sim.join("drive.bag"),
         "--pipeline",
-        recipe,
+        campus_odometry(),
         "--out",
         store
     ]
     .ok();
+    (sim, store)
+}
+
+/// Mean RPE of each method on a drive simulated (odometry only) on `route`.
+fn route_means(d: &Dir, route: &str, seed: &str) -> std::collections::BTreeMap<String, f64> {
+    let (sim, store) = campus_drive(d, route, "600", seed, true);
+    let recipe = campus_odometry();
     let rep = d.join(format!("rep-{route}"));
     ugv![
         "evaluate-odometry",

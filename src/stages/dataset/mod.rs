@@ -181,6 +181,9 @@ pub struct BuildRequest {
     pub force: bool,
     /// Show a progress bar.
     pub progress: bool,
+    /// Keep every sample: no rebalancing and no class cap, whatever the recipe says (an
+    /// evaluation scores every scan; `evaluate-steering --pipeline`).
+    pub keep_all: bool,
 }
 
 /// The `--json` summary.
@@ -424,7 +427,12 @@ fn schedule_applies(cfg: &DatasetConfig) -> bool {
 
 /// Runs a build.
 pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
-    let (pipeline, cfg) = load_config(&req.pipeline)?;
+    let (pipeline, mut cfg) = load_config(&req.pipeline)?;
+    if req.keep_all {
+        cfg.steering.rebalance = Rebalance::None;
+        cfg.environment.rebalance = Rebalance::None;
+        cfg.environment.max_per_class = 0;
+    }
     if req.drives.is_empty() {
         return Err(BuildError::Config(
             "no drives given (--drives DIR[@ROUTE]...)".into(),

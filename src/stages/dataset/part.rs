@@ -879,7 +879,7 @@ pub fn merge(req: &MergeRequest) -> Result<BuildOutcome, BuildError> {
         assign_schedule(&mut plan, &drives, &cfg);
     }
     let tmp = staging.dir().to_path_buf();
-    let bar = progress_bar(req.progress, plan.len() as u64, "merge");
+    let bar = progress_bar(req.progress, plan.len() as u64, "merge", "samples");
     let mut sink = ShardSink::new(&drives, &cfg, format, &tmp);
     replay_samples(&drives, &plan, &cfg, &mut sink, &bar)?;
     bar.finish_and_clear();

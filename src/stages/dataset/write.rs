@@ -402,7 +402,7 @@ pub(super) fn write_all<S: Sink>(
     plan: &[Planned],
     mut sink: S,
 ) -> Result<(S, Vec<i64>), BuildError> {
-    let bar = progress_bar(progress, plan.len() as u64, "build-dataset");
+    let bar = progress_bar(progress, plan.len() as u64, "build-dataset", "samples");
     let mut skews = Vec::new();
     // Three stages run at once: a producer thread per drive reads frames and assembles scans,
     // the rayon workers turn a batch into samples, and a writer thread appends the previous

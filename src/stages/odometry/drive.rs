@@ -592,7 +592,7 @@ fn evaluate_drive(
     let scene = match classifier {
         None => None,
         Some((m, every_s)) => {
-            let frames = crate::shared::scene::classify_drive(&drive, m, every_s)
+            let frames = crate::shared::scene::classify_drive(&drive, m, every_s, &|_, _| {})
                 .map_err(|e| OdometryError::Config(e.to_string()))?;
             // The class selects λ, as in the study: blending α with the confidence (what
             // --predictions does) leaves slipping wheels a weight of 1 − c off-road, which

@@ -85,6 +85,9 @@ pub struct Request {
     pub models: Vec<PathBuf>,
     /// Dataset directory (build-dataset's output or a release).
     pub dataset: PathBuf,
+    /// What the report names as the samples' source instead of `dataset` (when the dataset
+    /// was made for this run from drive stores).
+    pub origin: Option<String>,
     /// Only these splits (all when empty).
     pub splits: Vec<String>,
     /// Report directory.
@@ -231,7 +234,7 @@ pub fn run(req: &Request) -> Result<Outcome, SteeringError> {
         .filter(|(s, _)| req.splits.is_empty() || req.splits.contains(s))
         .map(|(_, e)| e.samples)
         .sum();
-    let bar = crate::shared::progress_bar(req.progress, total, "evaluate-steering");
+    let bar = crate::shared::progress_bar(req.progress, total, "evaluate-steering", "samples");
     let mut rows = SampleRows::default();
     let mut runs: Vec<ModelRun> = loaded
         .iter()

@@ -129,7 +129,7 @@ pub fn write(
         "schema": SCHEMA,
         "tool": {"name": "ugvdata", "version": env!("CARGO_PKG_VERSION")},
         "dataset": {
-            "path": req.dataset.display().to_string(),
+            "path": req.origin.clone().unwrap_or_else(|| req.dataset.display().to_string()),
             "inputs_hash": manifest.inputs_hash,
             "pipeline": manifest.pipeline.name,
         },
