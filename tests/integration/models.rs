@@ -404,6 +404,22 @@ fn a_model_that_does_not_fit_is_refused_by_name() {
     .code(1)
     .stderr;
     assert!(e.contains("junk.onnx") && e.contains("ONNX"), "{e}");
+    // A graph whose `rgb` input is not the shape its contract promises.
+    let e = ugv![
+        "evaluate-steering",
+        "--model",
+        model("bad-shape.onnx"),
+        "--dataset",
+        &ds,
+        "--out",
+        d.join("r")
+    ]
+    .code(1)
+    .stderr;
+    assert!(
+        e.contains("input `rgb`") && e.contains("N×3×120×160") && e.contains("[N, 3, 60, 80]"),
+        "{e}"
+    );
     let bare = model("no-contract.onnx");
     let e = ugv![
         "evaluate-steering",
