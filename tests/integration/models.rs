@@ -34,10 +34,9 @@ fn eval_recipe(d: &Dir) -> PathBuf {
     d.write("eval-corridor.toml", text)
 }
 
-/// A held-out corridor drive at the training drives' camera detail, as a dataset.
-fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
-    let store = corridor_store_at(d.path(), &format!("store-{seed}"), seconds, seed, "2");
-    let ds = d.join(format!("ds-{seed}"));
+/// `store`'s every scan as a WebDataset-only dataset `d/<name>`.
+fn eval_dataset(d: &Dir, store: &Path, name: &str) -> PathBuf {
+    let ds = d.join(name);
     ugv![
         "build-dataset",
         "--pipeline",
@@ -51,6 +50,12 @@ fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
     ]
     .ok();
     ds
+}
+
+/// A held-out corridor drive at the training drives' camera detail, as a dataset.
+fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
+    let store = corridor_store_at(d.path(), &format!("store-{seed}"), seconds, seed, "2");
+    eval_dataset(d, &store, &format!("ds-{seed}"))
 }
 
 fn steering_report(d: &Dir, ds: &Path, out: &str, threads: &str) -> (PathBuf, serde_json::Value) {
@@ -156,19 +161,7 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
     };
     let d = Dir::new();
     let store = corridor_store(d.path(), "c", "14", "9191");
-    let ds = d.join("ds");
-    ugv![
-        "build-dataset",
-        "--pipeline",
-        eval_recipe(&d),
-        "--drives",
-        store,
-        "--out",
-        ds,
-        "--format",
-        "webdataset"
-    ]
-    .ok();
+    let ds = eval_dataset(&d, &store, "ds");
     let (rep, _) = steering_report(&d, &ds, "rep", "2");
     // The drive-store form makes the same samples (every scan) and gives the same predictions,
     // leaving nothing of its own beside the report.
