@@ -413,6 +413,38 @@ mod tests {
         }
     }
 
+    /// A tar written by another tool (GNU tar, ustar format, with a long name in the ustar
+    /// prefix field): the same members, in order.
+    #[test]
+    fn reads_what_gnu_tar_writes() {
+        let dir = tempfile::tempdir().unwrap();
+        let deep = "d".repeat(90) + "/" + &"e".repeat(40);
+        std::fs::create_dir_all(dir.path().join(&deep)).unwrap();
+        let files = [
+            ("k1.json".to_string(), b"{}".to_vec()),
+            ("k1.rgb.png".to_string(), vec![7u8; 1500]),
+            (format!("{deep}/k2.json"), b"[1]".to_vec()),
+        ];
+        for (n, b) in &files {
+            std::fs::write(dir.path().join(n), b).unwrap();
+        }
+        let tar = dir.path().join("x.tar");
+        let ok = std::process::Command::new("tar")
+            .args(["--format=ustar", "-cf"])
+            .arg(&tar)
+            .arg("-C")
+            .arg(dir.path())
+            .args(files.iter().map(|f| &f.0))
+            .status();
+        let Ok(status) = ok else {
+            eprintln!("skipped: no tar program");
+            return;
+        };
+        assert!(status.success());
+        let back = members_of(&std::fs::read(&tar).unwrap()).unwrap();
+        assert_eq!(back, files.to_vec());
+    }
+
     #[test]
     fn member_names_split_at_the_first_dot_of_the_base() {
         assert_eq!(

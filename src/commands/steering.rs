@@ -60,7 +60,7 @@ struct Samples(PathBuf);
 
 impl Drop for Samples {
     fn drop(&mut self) {
-        // Our own directory (a hidden name beside --out, created by this run).
+        // Our own directory: this run built it where nothing was (samples_of).
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
@@ -80,10 +80,16 @@ fn samples_of(a: &SteeringArgs, progress: bool) -> anyhow::Result<(PathBuf, Opti
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let dir = a
-        .out
-        .with_file_name(format!(".{name}.samples-{}", std::process::id()));
-    let guard = Samples(dir.clone());
+    // A fixed name, refused when something is there: the guard below removes the directory,
+    // so it must be one this run made (an interrupted run's leftover is named, not deleted).
+    let dir = a.out.with_file_name(format!(".{name}.steering-samples"));
+    if std::fs::symlink_metadata(&dir).is_ok() {
+        anyhow::bail!(
+            "{} exists: evaluate-steering makes the drives' samples there and removes them after; \
+             it is not replaced (remove it if it is left from an interrupted run)",
+            dir.display()
+        );
+    }
     let req = dataset::BuildRequest {
         pipeline,
         drives: a
@@ -100,7 +106,7 @@ fn samples_of(a: &SteeringArgs, progress: bool) -> anyhow::Result<(PathBuf, Opti
     };
     with_threads(a.threads, || dataset::build(&req))?
         .with_context(|| format!("making the samples of {}", a.drives.join(", ")))?;
-    Ok((dir, Some(guard)))
+    Ok((dir.clone(), Some(Samples(dir))))
 }
 
 /// Runs the evaluation.

@@ -2,7 +2,6 @@
 //! the shards, values equal an independent computation, rebuilds are byte-identical.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
 use crate::util::*;
@@ -59,16 +58,7 @@ fn drive(
 }
 
 fn python() -> Option<String> {
-    let py = std::env::var("UGVDATA_PYTHON").ok()?;
-    let ok = Command::new(&py)
-        .args(["-c", "import webdataset, pyarrow, PIL, numpy"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "UGVDATA_PYTHON={py} lacks webdataset/pyarrow/pillow (tests/python/requirements.txt)"
-    );
-    Some(py)
+    peer_python("webdataset, pyarrow, PIL, numpy")
 }
 
 /// `tests/python/<script>` run by `py` (add its args).

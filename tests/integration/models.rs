@@ -2,7 +2,6 @@
 //! study's findings on drives simulated with seeds never used in training, contract errors.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use crate::util::*;
 
@@ -14,16 +13,7 @@ const STEERING: [&str; 3] = ["netemb.onnx", "netconemb.onnx", "netgated.onnx"];
 
 /// CI's venv with onnxruntime (tests/python/requirements.txt); None without UGVDATA_PYTHON.
 fn python() -> Option<String> {
-    let py = std::env::var("UGVDATA_PYTHON").ok()?;
-    let ok = Command::new(&py)
-        .args(["-c", "import onnxruntime, webdataset, pyarrow, PIL, numpy"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "UGVDATA_PYTHON={py} lacks onnxruntime (tests/python/requirements.txt)"
-    );
-    Some(py)
+    peer_python("onnxruntime, webdataset, pyarrow, PIL, numpy")
 }
 
 /// The corridor recipe keeping every sample (evaluation scores all of them).
@@ -36,11 +26,16 @@ fn eval_recipe(d: &Dir) -> PathBuf {
 
 /// `store`'s every scan as a WebDataset-only dataset `d/<name>`.
 fn eval_dataset(d: &Dir, store: &Path, name: &str) -> PathBuf {
+    dataset_with(d, &eval_recipe(d), store, name)
+}
+
+/// `store` as a WebDataset-only dataset `d/<name>` made by `recipe`.
+fn dataset_with(d: &Dir, recipe: &Path, store: &Path, name: &str) -> PathBuf {
     let ds = d.join(name);
     ugv![
         "build-dataset",
         "--pipeline",
-        eval_recipe(d),
+        recipe,
         "--drives",
         store,
         "--out",
@@ -188,6 +183,28 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
         "{:?}",
         d.names()
     );
+    // A directory of the user's where the samples would go is refused, and kept.
+    let theirs = d.mkdir(".rep-q.steering-samples");
+    std::fs::write(theirs.join("mine.txt"), "keep").unwrap();
+    let e = ugv![
+        "evaluate-steering",
+        "--pipeline",
+        corridor_recipe(),
+        "--drives",
+        &store,
+        "--out",
+        d.join("rep-q"),
+        "--model",
+        model("netgated.onnx")
+    ]
+    .code(1)
+    .stderr;
+    assert!(e.contains("is not replaced"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(theirs.join("mine.txt")).unwrap(),
+        "keep"
+    );
+    assert!(!d.join("rep-q").exists());
     let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_models.py");
     for m in STEERING {
         let v = Cmd::new(&py)
@@ -341,19 +358,7 @@ fn a_model_that_does_not_fit_is_refused_by_name() {
         text.replace("width = 160", "width = 80")
             .replace("height = 120", "height = 60"),
     );
-    let ds = d.join("ds");
-    ugv![
-        "build-dataset",
-        "--pipeline",
-        small,
-        "--drives",
-        store,
-        "--out",
-        ds,
-        "--format",
-        "webdataset"
-    ]
-    .ok();
+    let ds = dataset_with(&d, &small, &store, "ds");
     let e = ugv![
         "evaluate-steering",
         "--model",

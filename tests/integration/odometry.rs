@@ -3,7 +3,6 @@
 
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use crate::schemas::{assert_valid, validator};
 use crate::util::{corridor_recipe, corridor_store, read_json, shared, tree, ugv, Cmd, Dir};
@@ -14,16 +13,7 @@ fn pipeline() -> PathBuf {
 
 /// The venv's Python when it has evo and filterpy (CI installs them), else `None`.
 fn python() -> Option<String> {
-    let py = std::env::var("UGVDATA_PYTHON").ok()?;
-    let ok = Command::new(&py)
-        .args(["-c", "import evo, filterpy, numpy"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "UGVDATA_PYTHON={py} lacks evo/filterpy (tests/python/requirements.txt)"
-    );
-    Some(py)
+    crate::util::peer_python("evo, filterpy, numpy")
 }
 
 /// Runs `tests/python/<script>` with `py`, asserts success, echoes and returns its stdout.

@@ -2,20 +2,10 @@
 //! reader decodes the blob files. Runs with the interpreter in `UGVDATA_PYTHON` (CI installs
 //! tests/python/requirements.txt into a venv and sets it), else skips with a note.
 
-use std::process::Command;
-
 use crate::util::*;
 
 fn python() -> Option<String> {
-    let py = std::env::var("UGVDATA_PYTHON").ok()?;
-    let ok = Command::new(&py)
-        .args(["-c", "import pyarrow, zstandard"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        panic!("UGVDATA_PYTHON={py} lacks pyarrow/zstandard (pip install -r tests/python/requirements.txt)");
-    }
-    Some(py)
+    peer_python("pyarrow, zstandard")
 }
 
 #[test]

@@ -336,3 +336,19 @@ pub fn corridor_store_at(
     .ok();
     store
 }
+
+/// The peer venv's Python (`UGVDATA_PYTHON`) when set, checked to import `modules` (CI installs
+/// tests/python/requirements.txt, so a missing module fails the test rather than skipping it);
+/// `None` when unset.
+pub fn peer_python(modules: &str) -> Option<String> {
+    let py = std::env::var("UGVDATA_PYTHON").ok()?;
+    let ok = Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "UGVDATA_PYTHON={py} lacks one of {modules} (pip install -r tests/python/requirements.txt)"
+    );
+    Some(py)
+}
