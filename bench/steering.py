@@ -6,7 +6,10 @@ on one side, `ugvdata evaluate-steering` on the other, run alternately in the sa
     python bench/steering.py --ugvdata target/release/ugvdata --model fixtures/models/netgated.onnx \
         --dataset DS [--dataset DS_4x ...] [--repeat 3]
 
-Prints samples/s of each, their ratio, and ugvdata's peak RSS per dataset (flat in length
+Prints samples/s of each and their ratio, for ugvdata as it runs (each sensor's trunk once per
+sample, the fusion head per condition) and with --whole-graph (the whole network per
+condition, as the Python loop runs it: the like-for-like runtime comparison); the RMSEs of
+both sides must agree. And ugvdata's peak RSS per dataset (flat in length
 means the same peak for a dataset four times as long). Needs onnxruntime, webdataset, pillow,
 numpy (tests/python/requirements.txt). Nothing here is a pass/fail check.
 """
@@ -59,11 +62,12 @@ def run_batch(sess, batch, se, scale):
     return len(batch)
 
 
-def ugvdata_run(exe, model, dataset, out):
+def ugvdata_run(exe, model, dataset, out, extra=()):
     shutil.rmtree(out, ignore_errors=True)
     t = time.perf_counter()
     p = subprocess.run(["/usr/bin/time", "-f", "%M", exe, "evaluate-steering", "--model", model,
-                        "--dataset", dataset, "--out", out, "--json"], capture_output=True, text=True, check=True)
+                        "--dataset", dataset, "--out", out, "--json", *extra],
+                       capture_output=True, text=True, check=True)
     dt = time.perf_counter() - t
     rss_kib = int(p.stderr.strip().splitlines()[-1])
     return dt, rss_kib, json.loads(p.stdout)
@@ -78,20 +82,29 @@ def main():
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ugv-steer-bench-"))
     try:
-        print("| dataset | samples | Python loop samples/s | ugvdata samples/s | ratio | ugvdata peak RSS |")
-        print("| --- | ---: | ---: | ---: | ---: | ---: |")
+        print("| dataset | samples | Python loop samples/s | ugvdata samples/s | ratio "
+              "| ugvdata --whole-graph samples/s | ratio | ugvdata peak RSS |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for ds in a.dataset:
-            py_t, us_t, rss = [], [], []
+            py_t, us_t, wg_t, rss = [], [], [], []
             for _ in range(a.repeat):
                 t = time.perf_counter()
-                n, _ = python_loop(a.model, ds)
+                n, py_rmse = python_loop(a.model, ds)
                 py_t.append(time.perf_counter() - t)
                 dt, r, o = ugvdata_run(a.ugvdata, a.model, ds, work / "rep")
                 us_t.append(dt)
                 rss.append(r)
-                assert o["samples"] == n, (o["samples"], n)
-            py, us = min(py_t), min(us_t)
-            print(f"| {ds} | {n} | {n / py:.0f} | {n / us:.0f} | {py / us:.2f}× | {max(rss) / 1024:.0f} MiB |")
+                dt, _, ow = ugvdata_run(a.ugvdata, a.model, ds, work / "rep", ["--whole-graph"])
+                wg_t.append(dt)
+                # The same work on both sides: the same samples and the same scores.
+                for out in (o, ow):
+                    assert out["samples"] == n, (out["samples"], n)
+                    scores = next(iter(out["models"].values()))
+                    for cond, v in py_rmse.items():
+                        assert abs(scores[cond]["rmse"] - v) < 1e-3, (cond, scores[cond]["rmse"], v)
+            py, us, wg = min(py_t), min(us_t), min(wg_t)
+            print(f"| {ds} | {n} | {n / py:.0f} | {n / us:.0f} | {py / us:.2f}× | {n / wg:.0f} "
+                  f"| {py / wg:.2f}× | {max(rss) / 1024:.0f} MiB |")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

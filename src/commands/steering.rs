@@ -23,7 +23,8 @@ dataset's WebDataset shards three times: both sensors, camera failed (normalised
 LiDAR failed (range image zeroed). report.md is the comparison table (RMSE, MAE, left/straight/\
 right accuracy per condition); report.json adds every drive; predictions.parquet holds every \
 prediction; plots/ the predicted and human steering over time. The same inputs give the same \
-report on any thread count.")]
+report on any thread count. A network with one branch per sensor runs each branch once per \
+sample and only its fusion head per condition (--whole-graph runs the whole graph each time).")]
 pub struct SteeringArgs {
     /// Model files (ONNX exported by examples/train/train_steering.py), compared side by side.
     #[arg(long, num_args = 1.., required = true, value_name = "MODEL")]
@@ -50,6 +51,11 @@ pub struct SteeringArgs {
     /// Replace an earlier report at --out (only a directory this command wrote).
     #[arg(long)]
     force: bool,
+    /// Run the whole graph in every condition. By default each sensor's trunk runs once per
+    /// sample and only the fusion head per condition (checked against the whole graph when
+    /// the model loads; report.json says which ran): slower, for checking and benchmarks.
+    #[arg(long)]
+    whole_graph: bool,
     /// Print a machine-readable JSON summary.
     #[arg(long)]
     json: bool,
@@ -127,6 +133,7 @@ pub fn run(a: SteeringArgs) -> anyhow::Result<i32> {
         out: a.out.clone(),
         force: a.force,
         progress,
+        whole_graph: a.whole_graph,
     };
     let o = with_threads(a.threads, || steering::run(&req))?
         .with_context(|| format!("evaluating steering into {}", a.out.display()))?;

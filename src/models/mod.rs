@@ -6,14 +6,19 @@
 pub mod contract;
 pub mod input;
 pub mod onnx;
+pub mod split;
 
 use std::path::{Path, PathBuf};
 
 pub use contract::{Contract, Task};
-pub use onnx::TractModel;
+pub use onnx::{Inference, TractModel};
 
-/// Samples per inference call; the last batch of a run is padded with zeros.
-pub const BATCH: usize = 16;
+/// Samples per inference call (the last batch of a run is padded with zeros). One: tract
+/// runs a 3×3 convolution of a single-sample graph through lazy im2col (no patch matrix in
+/// memory) and a batched one through an eager patch matrix, which was most of the work on
+/// these few-channel layers; one sample a call was 1.45× faster for evaluate-steering and
+/// 2.2× for classify, with a seventh of classify's memory (docs/performance.md).
+pub const BATCH: usize = 1;
 
 /// Why a model cannot be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +69,26 @@ pub trait Model: Send + Sync {
     /// returns the first output, BATCH × its sample size values.
     fn run_batch(&self, inputs: &[Vec<f32>]) -> Result<Vec<f32>, ModelError>;
 
+    /// Runs one batch once per mask (`mask[i]`: input `i` zeroed, as a failed sensor) and
+    /// returns one output per mask. This default runs the whole graph each time.
+    fn run_batch_masked(
+        &self,
+        inputs: &[Vec<f32>],
+        masks: &[Vec<bool>],
+    ) -> Result<Vec<Vec<f32>>, ModelError> {
+        masks
+            .iter()
+            .map(|m| {
+                let zeroed: Vec<Vec<f32>> = inputs
+                    .iter()
+                    .zip(m)
+                    .map(|(v, &z)| if z { vec![0.0; v.len()] } else { v.clone() })
+                    .collect();
+                self.run_batch(&zeroed)
+            })
+            .collect()
+    }
+
     /// Values per sample of input `i`.
     fn input_len(&self, i: usize) -> usize {
         self.contract().inputs[i]
@@ -113,14 +138,31 @@ pub fn run_all<F>(model: &dyn Model, n: usize, fill: F) -> Result<Vec<f32>, Mode
 where
     F: Fn(usize, &mut [&mut [f32]]) -> Result<(), ModelError> + Sync,
 {
+    let none = vec![false; model.contract().inputs.len()];
+    let mut out = run_all_masked(model, n, &[none], fill)?;
+    Ok(out.remove(0))
+}
+
+/// [`run_all`] under several masks at once (`masks[m][i]`: input `i` zeroed in run `m`):
+/// each sample is filled once and the model runs it under every mask
+/// ([`Model::run_batch_masked`]). Returns per mask `n` × output values.
+pub fn run_all_masked<F>(
+    model: &dyn Model,
+    n: usize,
+    masks: &[Vec<bool>],
+    fill: F,
+) -> Result<Vec<Vec<f32>>, ModelError>
+where
+    F: Fn(usize, &mut [&mut [f32]]) -> Result<(), ModelError> + Sync,
+{
     use rayon::prelude::*;
     let lens: Vec<usize> = (0..model.contract().inputs.len())
         .map(|i| model.input_len(i))
         .collect();
     let out_len = model.output_len();
     // Input buffers are reused across the batches a worker takes (map_init), and zeroed
-    // before each: a padded tail and a zeroed (failed) input are zeros, never stale values.
-    let batches: Vec<Vec<f32>> = (0..n.div_ceil(BATCH))
+    // before each: a padded tail is zeros, never stale values.
+    let batches: Vec<Vec<Vec<f32>>> = (0..n.div_ceil(BATCH))
         .into_par_iter()
         .map_init(
             || {
@@ -144,11 +186,16 @@ where
                         .collect();
                     fill(i, &mut slices)?;
                 }
-                let out = model.run_batch(inputs)?;
+                let outs = model.run_batch_masked(inputs, masks)?;
                 let used = (n - b * BATCH).min(BATCH);
-                Ok(out[..used * out_len].to_vec())
+                Ok(outs
+                    .into_iter()
+                    .map(|o| o[..used * out_len].to_vec())
+                    .collect())
             },
         )
         .collect::<Result<_, ModelError>>()?;
-    Ok(batches.concat())
+    Ok((0..masks.len())
+        .map(|m| batches.iter().flat_map(|b| b[m].iter().copied()).collect())
+        .collect())
 }

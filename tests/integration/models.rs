@@ -54,6 +54,17 @@ fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
 }
 
 fn steering_report(d: &Dir, ds: &Path, out: &str, threads: &str) -> (PathBuf, serde_json::Value) {
+    steering_report_with(d, ds, out, threads, &[])
+}
+
+/// [`steering_report`] with more arguments.
+fn steering_report_with(
+    d: &Dir,
+    ds: &Path,
+    out: &str,
+    threads: &str,
+    extra: &[&str],
+) -> (PathBuf, serde_json::Value) {
     let rep = d.join(out);
     let mut c = ugv![
         "evaluate-steering",
@@ -62,9 +73,12 @@ fn steering_report(d: &Dir, ds: &Path, out: &str, threads: &str) -> (PathBuf, se
         "--out",
         rep,
         "--threads",
-        threads,
-        "--model"
+        threads
     ];
+    for a in extra {
+        c = c.arg(a);
+    }
+    c = c.arg("--model");
     for m in STEERING {
         c = c.arg(model(m));
     }
@@ -142,6 +156,65 @@ fn steering_models_steer_a_held_out_drive_as_the_study_finds() {
     );
     let v = validator_of("steering-report.schema.json");
     crate::schemas::assert_valid(&v, &r, "steering report.json");
+    // Each network's trunks ran once per sample (the graph cut where camera and LiDAR
+    // meet), and the check at load found the split equal to the whole graph.
+    for m in STEERING {
+        let inf = &overall(&r, m.trim_end_matches(".onnx"))["inference"];
+        assert_eq!(inf["trunks_shared"], true, "{m}: {inf}");
+        assert_eq!(inf["trunks"], serde_json::json!(["rgb", "range"]), "{m}");
+        assert_eq!(inf["check_max_abs_diff"], 0.0, "{m}: {inf}");
+    }
+    // The whole graph in every condition gives the same predictions, byte for byte.
+    let (repw, rw) = steering_report_with(&d, &ds, "repw", "2", &["--whole-graph"]);
+    assert_eq!(
+        std::fs::read(rep.join("predictions.parquet")).unwrap(),
+        std::fs::read(repw.join("predictions.parquet")).unwrap()
+    );
+    for m in STEERING {
+        let name = m.trim_end_matches(".onnx");
+        let inf = &overall(&rw, name)["inference"];
+        assert_eq!(inf["trunks_shared"], false, "{m}: {inf}");
+        assert!(
+            inf["reason"].as_str().unwrap().contains("--whole-graph"),
+            "{inf}"
+        );
+        assert_eq!(overall(&rw, name)["overall"], overall(&r, name)["overall"]);
+    }
+}
+
+#[test]
+fn a_model_without_a_fusion_runs_the_whole_graph_in_every_condition() {
+    let d = Dir::new();
+    let store = corridor_store(d.path(), "c", "4", "6");
+    let ds = eval_dataset(&d, &store, "ds");
+    let rep = d.join("r");
+    ugv![
+        "evaluate-steering",
+        "--model",
+        model("camera-only.onnx"),
+        "--dataset",
+        ds,
+        "--out",
+        &rep
+    ]
+    .ok();
+    let r = read_json(rep.join("report.json"));
+    let m = overall(&r, "camera-only");
+    assert_eq!(m["inference"]["trunks_shared"], false, "{m}");
+    assert!(
+        m["inference"]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("no fusion"),
+        "{m}"
+    );
+    // The output reads the camera alone: the LiDAR failed changes nothing, the camera
+    // failed (zeros after normalisation) predicts 0 for every sample.
+    let o = &m["overall"];
+    assert_eq!(o["lidar_failed"], o["both"]);
+    assert_ne!(o["camera_failed"]["rmse"], o["both"]["rmse"]);
+    assert!(m["jitter"]["camera_failed"].as_f64().unwrap() == 0.0, "{m}");
+    assert!(m["jitter"]["both"].as_f64().unwrap() > 0.0, "{m}");
 }
 
 fn validator_of(name: &str) -> jsonschema::Validator {

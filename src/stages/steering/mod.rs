@@ -96,6 +96,8 @@ pub struct Request {
     pub force: bool,
     /// Show progress.
     pub progress: bool,
+    /// Run the whole graph in every condition instead of sharing each sensor's trunk.
+    pub whole_graph: bool,
 }
 
 /// The samples' identities and the human command, in dataset order.
@@ -126,6 +128,8 @@ pub struct ModelRun {
     pub mean_steering: Option<f64>,
     /// Predictions per condition.
     pub pred: Vec<Vec<f64>>,
+    /// How the conditions were run (trunks shared or the whole graph each time).
+    pub inference: models::Inference,
 }
 
 /// The `--json` summary.
@@ -212,7 +216,10 @@ pub fn run(req: &Request) -> Result<Outcome, SteeringError> {
     }
     let mut loaded = Vec::new();
     for p in &req.models {
-        let m = models::load(p, Task::Steering)?;
+        let mut m = models::load(p, Task::Steering)?;
+        if req.whole_graph {
+            m = m.without_shared_trunks();
+        }
         check_fit(&req.dataset, &manifest, &m)?;
         if loaded
             .iter()
@@ -244,6 +251,7 @@ pub fn run(req: &Request) -> Result<Outcome, SteeringError> {
             network: m.contract().network.clone(),
             mean_steering: m.contract().mean_steering,
             pred: vec![Vec::new(); CONDITIONS.len()],
+            inference: m.inference().clone(),
         })
         .collect();
     let mut chunk: Vec<RawSample> = Vec::with_capacity(CHUNK);
@@ -318,22 +326,23 @@ fn run_chunk(
     loaded: &[(String, TractModel)],
     runs: &mut [ModelRun],
 ) -> Result<(), SteeringError> {
+    // Inputs in the contract's order (rgb, range): a condition's mask zeroes the failed ones.
+    let masks: Vec<Vec<bool>> = CONDITIONS
+        .iter()
+        .map(|&(_, zero_cam, zero_lidar)| vec![zero_cam, zero_lidar])
+        .collect();
     for ((_, m), run) in loaded.iter().zip(runs.iter_mut()) {
         let c = m.contract();
         let scale = c.output_scale.unwrap_or(1.0);
-        for (ci, &(_, zero_cam, zero_lidar)) in CONDITIONS.iter().enumerate() {
-            let out = models::run_all(m, chunk.len(), |i, slices| {
-                let s = &chunk[i];
-                let (_, _, px) = s.rgb.as_ref().expect("checked");
-                if !zero_cam {
-                    input::rgb_chw(px, c, slices[0]);
-                }
-                if !zero_lidar {
-                    input::range(s.range.as_ref().expect("checked"), c, slices[1]);
-                }
-                Ok(())
-            })?;
-            run.pred[ci].extend(out.iter().map(|&v| v as f64 * scale));
+        let outs = models::run_all_masked(m, chunk.len(), &masks, |i, slices| {
+            let s = &chunk[i];
+            let (_, _, px) = s.rgb.as_ref().expect("checked");
+            input::rgb_chw(px, c, slices[0]);
+            input::range(s.range.as_ref().expect("checked"), c, slices[1]);
+            Ok(())
+        })?;
+        for (pred, out) in run.pred.iter_mut().zip(outs) {
+            pred.extend(out.iter().map(|&v| v as f64 * scale));
         }
     }
     Ok(())

@@ -110,6 +110,7 @@ pub fn write(
             "bytes": bytes,
             "network": run.network,
             "mean_steering": run.mean_steering,
+            "inference": run.inference,
             "overall": overall,
             "mean_predictor": mean_pred,
             "jitter": jit,
