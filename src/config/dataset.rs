@@ -258,6 +258,9 @@ pub enum EnvironmentSource {
     Geojson,
     /// A CSV of time intervals: `start_s,end_s,class[,drive]`.
     Csv,
+    /// Per-frame classifier predictions, `time_s,class[,confidence[,drive]]` (what
+    /// `ugvdata classify` writes): the latest prediction at or before a sample's time.
+    Predictions,
 }
 
 /// Environment labels.

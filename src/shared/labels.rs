@@ -335,6 +335,142 @@ impl Intervals {
     }
 }
 
+/// One prediction: time (ns), class index, confidence in [0, 1].
+pub type Prediction = (i64, usize, f64);
+
+/// Per-frame classifier predictions from a CSV (`time_s,class[,confidence[,drive]]`, header
+/// optional; what `ugvdata classify` writes): at a time, the latest prediction at or before it
+/// holds, and before a drive's first prediction there is none.
+pub struct Predictions {
+    /// Rows naming a drive, per drive, by time.
+    by_drive: std::collections::BTreeMap<String, Vec<Prediction>>,
+    /// Rows without a drive (they apply to every drive), by time.
+    any: Vec<Prediction>,
+    /// The file.
+    pub path: PathBuf,
+    /// The file's sha256.
+    pub sha256: String,
+}
+
+impl Predictions {
+    /// Loads the CSV; classes must be among `classes`, confidences in [0, 1] (1 when absent).
+    pub fn load(path: &Path, classes: &[String]) -> Result<Self, DataError> {
+        let (bytes, sha256) = read_hashed(path)?;
+        let text = String::from_utf8(bytes).map_err(|_| gj_err(path, "not UTF-8 text"))?;
+        let bad = |line: usize, d: String| gj_err(path, format!("line {line}: {d}"));
+        let mut p = Predictions {
+            by_drive: Default::default(),
+            any: Vec::new(),
+            path: path.to_path_buf(),
+            sha256,
+        };
+        let mut first = true;
+        for (n, l) in text.lines().enumerate() {
+            let l = l.trim();
+            if l.is_empty() || l.starts_with('#') {
+                continue;
+            }
+            let header = std::mem::take(&mut first);
+            let f: Vec<&str> = l.split(',').map(str::trim).collect();
+            let t = match f[0].parse::<f64>() {
+                Ok(t) if t.is_finite() => t,
+                _ if header => continue,
+                _ => {
+                    return Err(bad(
+                        n + 1,
+                        format!("time `{}` is not a number of seconds", f[0]),
+                    ))
+                }
+            };
+            let Some(class) = f.get(1) else {
+                return Err(bad(
+                    n + 1,
+                    "expected time_s,class[,confidence[,drive]]".into(),
+                ));
+            };
+            let c = classes.iter().position(|c| c == class).ok_or_else(|| {
+                bad(
+                    n + 1,
+                    format!("class `{class}` is not one of {}", classes.join(", ")),
+                )
+            })?;
+            let conf = match f.get(2).filter(|s| !s.is_empty()) {
+                None => 1.0,
+                Some(s) => match s.parse::<f64>() {
+                    Ok(v) if (0.0..=1.0).contains(&v) => v,
+                    _ => {
+                        return Err(bad(
+                            n + 1,
+                            format!("confidence `{s}` is not a number in [0, 1]"),
+                        ))
+                    }
+                },
+            };
+            let row = ((t * 1e9).round() as i64, c, conf);
+            match f.get(3).filter(|d| !d.is_empty()) {
+                Some(d) => p.by_drive.entry(d.to_string()).or_default().push(row),
+                None => p.any.push(row),
+            }
+        }
+        if p.any.is_empty() && p.by_drive.is_empty() {
+            return Err(gj_err(path, "no predictions"));
+        }
+        // Stable: rows at the same time keep the file's order, and the last one holds.
+        p.any.sort_by_key(|r| r.0);
+        for v in p.by_drive.values_mut() {
+            v.sort_by_key(|r| r.0);
+        }
+        Ok(p)
+    }
+
+    /// Whether any row applies to `drive`.
+    pub fn covers(&self, drive: &str) -> bool {
+        !self.any.is_empty() || self.by_drive.contains_key(drive)
+    }
+
+    /// An error unless some row applies to `drive` (a file made for other drives).
+    pub fn check_covers(&self, drive: &str) -> Result<(), DataError> {
+        if self.covers(drive) {
+            return Ok(());
+        }
+        Err(gj_err(
+            &self.path,
+            format!(
+                "no predictions for drive `{drive}` (the file names {})",
+                self.drives().join(", ")
+            ),
+        ))
+    }
+
+    /// The drives the file names.
+    pub fn drives(&self) -> Vec<&str> {
+        self.by_drive.keys().map(|s| s.as_str()).collect()
+    }
+
+    /// Every prediction for `drive` (its own rows and the drive-less ones), by time.
+    pub fn of_drive(&self, drive: &str) -> Vec<Prediction> {
+        let mut v: Vec<Prediction> = self.any.clone();
+        v.extend(self.by_drive.get(drive).into_iter().flatten().copied());
+        v.sort_by_key(|r| r.0);
+        v
+    }
+
+    /// The class and confidence holding for `drive` at `t`: the latest prediction at or before it.
+    pub fn at(&self, drive: &str, t: i64) -> Option<(usize, f64)> {
+        let latest = |v: &[Prediction]| {
+            let k = v.partition_point(|r| r.0 <= t);
+            k.checked_sub(1).map(|k| v[k])
+        };
+        let own = self.by_drive.get(drive).and_then(|v| latest(v));
+        // A drive's own row wins a tie with a drive-less one at the same time.
+        match (own, latest(&self.any)) {
+            (Some(a), Some(b)) if b.0 > a.0 => Some((b.1, b.2)),
+            (Some(a), _) => Some((a.1, a.2)),
+            (None, b) => b.map(|b| (b.1, b.2)),
+        }
+    }
+}
+
 /// A ground-truth track (x, y over time) for region lookups.
 pub struct Track {
     t: Vec<i64>,
@@ -418,6 +554,45 @@ mod tests {
         assert_eq!(steering_class(-10.5, 10.0), 0);
         assert_eq!(steering_class(10.0, 10.0), 1);
         assert_eq!(steering_class(12.0, 10.0), 2);
+    }
+
+    #[test]
+    fn classifier_predictions_hold_until_the_next_one() {
+        let d = std::env::temp_dir().join(format!("ugv-pred-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("p.csv");
+        std::fs::write(
+            &p,
+            "time_s,class,confidence,drive\n# written by ugvdata classify\n\
+             10.0,industrial,0.9,a\n12.5,off_road,0.6,a\n11.0,parking_lot,1,b\n20,off_road,,\n",
+        )
+        .unwrap();
+        let classes: Vec<String> = ["industrial", "parking_lot", "off_road"]
+            .map(String::from)
+            .to_vec();
+        let pr = Predictions::load(&p, &classes).unwrap();
+        let s = 1_000_000_000i64;
+        assert_eq!(pr.at("a", 9 * s), None);
+        assert_eq!(pr.at("a", 10 * s), Some((0, 0.9)));
+        assert_eq!(pr.at("a", 12 * s), Some((0, 0.9)));
+        assert_eq!(pr.at("a", 13 * s), Some((2, 0.6)));
+        assert_eq!(pr.at("b", 12 * s), Some((1, 1.0)));
+        // The drive-less row at 20 s applies to every drive, and from then on.
+        assert_eq!(pr.at("a", 21 * s), Some((2, 1.0)));
+        assert_eq!(pr.at("zz", 19 * s), None);
+        assert_eq!(pr.at("zz", 20 * s), Some((2, 1.0)));
+        assert_eq!(pr.of_drive("a").len(), 3);
+        assert_eq!(pr.drives(), ["a", "b"]);
+        std::fs::write(&p, "time_s,class\n1.0,desert\n").unwrap();
+        let e = Predictions::load(&p, &classes).err().unwrap().to_string();
+        assert!(e.contains("line 2") && e.contains("desert"), "{e}");
+        std::fs::write(&p, "time_s,class\n1.0,off_road,2\n").unwrap();
+        let e = Predictions::load(&p, &classes).err().unwrap().to_string();
+        assert!(e.contains("confidence `2`"), "{e}");
+        std::fs::write(&p, "time_s,class\nsoon,off_road\n").unwrap();
+        let e = Predictions::load(&p, &classes).err().unwrap().to_string();
+        assert!(e.contains("line 2") && e.contains("`soon`"), "{e}");
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]

@@ -642,3 +642,110 @@ fn shipped_contracts_validate_and_name_their_task() {
         )
     );
 }
+
+#[test]
+fn the_classifiers_csv_labels_a_dataset() {
+    use polars::prelude::*;
+    let d = Dir::new();
+    let (_, store) = campus_drive(&d, "unseen", "20", "4244", false);
+    let csv = d.join("classes.csv");
+    ugv![
+        "classify",
+        "--model",
+        model("scene.onnx"),
+        "--drives",
+        &store,
+        "--every",
+        "1",
+        "--out",
+        &csv
+    ]
+    .ok();
+    let recipe = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/campus-environment.toml"),
+    )
+    .unwrap();
+    let recipe = d.write(
+        "by-classifier.toml",
+        recipe
+            .replace("source = \"geojson\"", "source = \"predictions\"")
+            .replace("rebalance = \"downsample\"", "rebalance = \"none\""),
+    );
+    let ds = d.join("ds");
+    let o = ugv![
+        "build-dataset",
+        "--pipeline",
+        &recipe,
+        "--drives",
+        format!("{}@unseen", store.display()),
+        "--labels",
+        &csv,
+        "--out",
+        &ds,
+        "--format",
+        "parquet",
+        "--json"
+    ]
+    .ok()
+    .json();
+    // Every sample carries the class of the latest prediction at or before its time.
+    let classes = ["industrial", "parking_lot", "off_road"];
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let preds: Vec<(i64, i64)> = text
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let (s, ns) = f[0].split_once('.').unwrap();
+            let t = s.parse::<i64>().unwrap() * 1_000_000_000 + ns.parse::<i64>().unwrap();
+            (t, classes.iter().position(|c| *c == f[1]).unwrap() as i64)
+        })
+        .collect();
+    assert!(preds.len() >= 18, "{} predictions", preds.len());
+    let df = ParquetReader::new(std::fs::File::open(ds.join("index.parquet")).unwrap())
+        .finish()
+        .unwrap();
+    let times = df.column("time_ns").unwrap().i64().unwrap().clone();
+    let got = df.column("class_index").unwrap().i64().unwrap().clone();
+    let mut checked = 0;
+    for i in 0..df.height() {
+        let t = times.get(i).unwrap();
+        let k = preds.partition_point(|p| p.0 <= t);
+        assert!(k > 0, "sample at {t} before the first prediction was kept");
+        assert_eq!(got.get(i), Some(preds[k - 1].1), "sample at {t}");
+        checked += 1;
+    }
+    assert!(checked >= 30, "{checked} samples");
+    // The manifest records the CSV as the labels.
+    let m = read_json(ds.join("manifest.json"));
+    assert_eq!(
+        m["labels_sha256"].as_str(),
+        Some(ugvdata::hash::sha256_hex(&std::fs::read(&csv).unwrap()).as_str())
+    );
+    // The classifier's first frame is the drive's first frame at --every 1: nothing before it.
+    assert!(m["dropped"]["unlabelled"].is_null(), "{}", m["dropped"]);
+    assert!(o["samples"].as_u64().unwrap() as usize == checked, "{o}");
+    // A CSV that names another drive only is refused, naming the drive.
+    let other = d.write(
+        "other.csv",
+        "time_s,class,confidence,drive\n1714564780.0,off_road,0.9,elsewhere\n",
+    );
+    let e = ugv![
+        "build-dataset",
+        "--pipeline",
+        &recipe,
+        "--drives",
+        format!("{}@unseen", store.display()),
+        "--labels",
+        other,
+        "--out",
+        d.join("ds2")
+    ]
+    .code(1)
+    .stderr;
+    assert!(
+        e.contains("other.csv") && e.contains("no predictions for drive `unseen`"),
+        "{e}"
+    );
+    assert!(!d.join("ds2").exists());
+}

@@ -37,7 +37,9 @@ use crate::dataset_manifest::{
 };
 use crate::output::{OutputError, OutputKind, Staging};
 use crate::shared::camera::{self, CameraIndex};
-use crate::shared::labels::{self, Intervals, Regions, Steering, Track, STEERING_CLASSES};
+use crate::shared::labels::{
+    self, Intervals, Predictions, Regions, Steering, Track, STEERING_CLASSES,
+};
 use crate::shared::progress_bar;
 use crate::shared::{scans, DataError};
 use crate::store::kind::Kind;
@@ -314,6 +316,7 @@ enum LabelSource {
     None,
     Regions(Regions),
     Intervals(Intervals),
+    Predictions(Predictions),
 }
 
 impl LabelSource {
@@ -322,6 +325,7 @@ impl LabelSource {
             LabelSource::None => None,
             LabelSource::Regions(r) => Some(&r.sha256),
             LabelSource::Intervals(i) => Some(&i.sha256),
+            LabelSource::Predictions(p) => Some(&p.sha256),
         }
     }
 }
@@ -347,6 +351,9 @@ fn load_labels(req: &BuildRequest, cfg: &DatasetConfig) -> Result<LabelSource, B
     Ok(match cfg.environment.source {
         EnvironmentSource::Geojson => LabelSource::Regions(Regions::load(&path, &cfg.environment)?),
         EnvironmentSource::Csv => LabelSource::Intervals(Intervals::load(&path, &cfg.environment)?),
+        EnvironmentSource::Predictions => {
+            LabelSource::Predictions(Predictions::load(&path, &cfg.environment.classes)?)
+        }
     })
 }
 
@@ -358,6 +365,11 @@ fn plan_drives(
     cfg: &DatasetConfig,
     label_source: &LabelSource,
 ) -> Result<(Vec<Planned>, Vec<Drops>), BuildError> {
+    if let LabelSource::Predictions(p) = label_source {
+        for ctx in ctxs.iter() {
+            p.check_covers(&ctx.name)?;
+        }
+    }
     let mut drops = Vec::new();
     let mut plan: Vec<Planned> = Vec::new();
     for (i, ctx) in ctxs.iter_mut().enumerate() {

@@ -187,6 +187,14 @@ pub(super) fn label_sample(
                 return None;
             }
         },
+        // The class alone: a training label is the classifier's decision, as it selects λ.
+        LabelSource::Predictions(p) => match p.at(&ctx.name, t) {
+            Some((c, _)) => Some(c),
+            None => {
+                drops.add("unlabelled");
+                return None;
+            }
+        },
     };
     Some((steering, class))
 }

@@ -21,7 +21,7 @@ use super::OdometryError;
 use crate::config::dataset::EnvironmentSource;
 use crate::config::{PipelineConfig, Role};
 use crate::output::{OutputKind, Staging};
-use crate::shared::labels::{label_path, Intervals, Regions, Track};
+use crate::shared::labels::{label_path, Intervals, Prediction, Predictions, Regions, Track};
 use crate::shared::{DataError, DriveSpec};
 use crate::store::reader::Drive;
 
@@ -144,7 +144,7 @@ enum Classes {
     None,
     Regions(Regions, Track),
     Intervals(Intervals, String),
-    Predictions(Vec<(i64, usize, f64)>),
+    Predictions(Vec<Prediction>),
 }
 
 impl Classes {
@@ -164,72 +164,19 @@ impl Classes {
     }
 }
 
-/// Reads a classifier-predictions CSV: `time_s,class[,confidence[,drive]]`, header optional.
+/// A drive's rows of a classifier-predictions CSV ([`Predictions`]), by time.
 fn read_predictions(
     path: &Path,
     classes: &[String],
     drive: &str,
-) -> Result<Vec<(i64, usize, f64)>, OdometryError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| OdometryError::Io(path.to_path_buf(), e))?;
-    let bad = |line: usize, d: String| OdometryError::File {
+) -> Result<Vec<Prediction>, OdometryError> {
+    let lab = |source: DataError| OdometryError::Labels {
         path: path.to_path_buf(),
-        detail: format!("line {line}: {d}"),
+        source,
     };
-    let mut rows = Vec::new();
-    for (n, l) in text.lines().enumerate() {
-        let l = l.trim();
-        if l.is_empty() || l.starts_with('#') {
-            continue;
-        }
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let t = match f[0].parse::<f64>() {
-            Ok(t) if t.is_finite() => t,
-            _ if n == 0 => continue,
-            _ => {
-                return Err(bad(
-                    n + 1,
-                    format!("time `{}` is not a number of seconds", f[0]),
-                ))
-            }
-        };
-        let Some(class) = f.get(1) else {
-            return Err(bad(
-                n + 1,
-                "expected time_s,class[,confidence[,drive]]".into(),
-            ));
-        };
-        let c = classes.iter().position(|c| c == class).ok_or_else(|| {
-            bad(
-                n + 1,
-                format!("class `{class}` is not one of {}", classes.join(", ")),
-            )
-        })?;
-        let conf = match f.get(2).filter(|s| !s.is_empty()) {
-            None => 1.0,
-            Some(s) => match s.parse::<f64>() {
-                Ok(v) if (0.0..=1.0).contains(&v) => v,
-                _ => {
-                    return Err(bad(
-                        n + 1,
-                        format!("confidence `{s}` is not a number in [0, 1]"),
-                    ))
-                }
-            },
-        };
-        if f.get(3).is_some_and(|d| !d.is_empty() && *d != drive) {
-            continue;
-        }
-        rows.push(((t * 1e9).round() as i64, c, conf));
-    }
-    rows.sort_by_key(|r| r.0);
-    if rows.is_empty() {
-        return Err(OdometryError::File {
-            path: path.to_path_buf(),
-            detail: format!("no predictions for drive `{drive}`"),
-        });
-    }
-    Ok(rows)
+    let p = Predictions::load(path, classes).map_err(lab)?;
+    p.check_covers(drive).map_err(lab)?;
+    Ok(p.of_drive(drive))
 }
 
 /// Drops height and tilt: the planar filter is scored in the plane (evo's `--project_to_plane xy`).
@@ -584,6 +531,9 @@ fn evaluate_drive(
             ),
             EnvironmentSource::Csv => {
                 Classes::Intervals(Intervals::load(p, env).map_err(lab)?, name.clone())
+            }
+            EnvironmentSource::Predictions => {
+                Classes::Predictions(read_predictions(p, &env.classes, &name)?)
             }
         }
     } else {
