@@ -76,17 +76,7 @@ pub trait Model: Send + Sync {
         inputs: &[Vec<f32>],
         masks: &[Vec<bool>],
     ) -> Result<Vec<Vec<f32>>, ModelError> {
-        masks
-            .iter()
-            .map(|m| {
-                let zeroed: Vec<Vec<f32>> = inputs
-                    .iter()
-                    .zip(m)
-                    .map(|(v, &z)| if z { vec![0.0; v.len()] } else { v.clone() })
-                    .collect();
-                self.run_batch(&zeroed)
-            })
-            .collect()
+        whole_per_mask(self, inputs, masks)
     }
 
     /// Values per sample of input `i`.
@@ -104,6 +94,29 @@ pub trait Model: Send + Sync {
             .map(|d| d.iter().product())
             .unwrap_or(0)
     }
+}
+
+/// Runs the whole model once per mask, the masked inputs replaced by zeros (what
+/// [`Model::run_batch_masked`] does unless a model can share work across masks).
+pub fn whole_per_mask<M: Model + ?Sized>(
+    model: &M,
+    inputs: &[Vec<f32>],
+    masks: &[Vec<bool>],
+) -> Result<Vec<Vec<f32>>, ModelError> {
+    masks
+        .iter()
+        .map(|m| {
+            if !m.iter().any(|&z| z) {
+                return model.run_batch(inputs);
+            }
+            let zeroed: Vec<Vec<f32>> = inputs
+                .iter()
+                .zip(m)
+                .map(|(v, &z)| if z { vec![0.0; v.len()] } else { v.clone() })
+                .collect();
+            model.run_batch(&zeroed)
+        })
+        .collect()
 }
 
 /// Keeps freed activation buffers in the heap for reuse. The CLI fixes glibc's mmap

@@ -242,8 +242,7 @@ impl TractModel {
             .collect();
         let mut masks = vec![vec![false; n]];
         masks.extend((0..n).map(|i| (0..n).map(|k| k == i).collect::<Vec<bool>>()));
-        let checked = self
-            .run_masked_whole(&inputs, &masks)
+        let checked = super::whole_per_mask(self, &inputs, &masks)
             .and_then(|whole| Ok((whole, self.run_factored(&f, &inputs, &masks)?)));
         match checked {
             Ok((whole, split)) => {
@@ -306,28 +305,6 @@ impl TractModel {
             )));
         }
         Ok(v)
-    }
-
-    fn run_masked_whole(
-        &self,
-        inputs: &[Vec<f32>],
-        masks: &[Vec<bool>],
-    ) -> Result<Vec<Vec<f32>>, ModelError> {
-        masks
-            .iter()
-            .map(|m| {
-                if m.iter().any(|&z| z) {
-                    let zeroed: Vec<Vec<f32>> = inputs
-                        .iter()
-                        .zip(m)
-                        .map(|(v, &z)| if z { vec![0.0; v.len()] } else { v.clone() })
-                        .collect();
-                    self.run_batch(&zeroed)
-                } else {
-                    self.run_batch(inputs)
-                }
-            })
-            .collect()
     }
 
     /// Each trunk once on the batch (if some mask keeps its input), then the head per mask
@@ -464,7 +441,7 @@ impl Model for TractModel {
     ) -> Result<Vec<Vec<f32>>, ModelError> {
         match &self.factored {
             Some(f) if masks.len() > 1 => self.run_factored(f, inputs, masks),
-            _ => self.run_masked_whole(inputs, masks),
+            _ => super::whole_per_mask(self, inputs, masks),
         }
     }
 }

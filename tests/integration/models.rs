@@ -671,23 +671,24 @@ fn the_classifiers_csv_labels_a_dataset() {
             .replace("source = \"geojson\"", "source = \"predictions\"")
             .replace("rebalance = \"downsample\"", "rebalance = \"none\""),
     );
+    let build = |labels: &Path, out: &Path| {
+        ugv![
+            "build-dataset",
+            "--pipeline",
+            &recipe,
+            "--drives",
+            format!("{}@unseen", store.display()),
+            "--labels",
+            labels,
+            "--out",
+            out,
+            "--format",
+            "parquet",
+            "--json"
+        ]
+    };
     let ds = d.join("ds");
-    let o = ugv![
-        "build-dataset",
-        "--pipeline",
-        &recipe,
-        "--drives",
-        format!("{}@unseen", store.display()),
-        "--labels",
-        &csv,
-        "--out",
-        &ds,
-        "--format",
-        "parquet",
-        "--json"
-    ]
-    .ok()
-    .json();
+    let o = build(&csv, &ds).ok().json();
     // Every sample carries the class of the latest prediction at or before its time.
     let classes = ["industrial", "parking_lot", "off_road"];
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -730,19 +731,7 @@ fn the_classifiers_csv_labels_a_dataset() {
         "other.csv",
         "time_s,class,confidence,drive\n1714564780.0,off_road,0.9,elsewhere\n",
     );
-    let e = ugv![
-        "build-dataset",
-        "--pipeline",
-        &recipe,
-        "--drives",
-        format!("{}@unseen", store.display()),
-        "--labels",
-        other,
-        "--out",
-        d.join("ds2")
-    ]
-    .code(1)
-    .stderr;
+    let e = build(&other, &d.join("ds2")).code(1).stderr;
     assert!(
         e.contains("other.csv") && e.contains("no predictions for drive `unseen`"),
         "{e}"
