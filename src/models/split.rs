@@ -296,4 +296,92 @@ mod tests {
         let names: Vec<_> = real_inputs(&g).iter().map(|v| v.name.as_str()).collect();
         assert_eq!(names, ["a", "b"]);
     }
+
+    /// A random graph: node k reads one or two of {a, b, w, earlier outputs}; y is the last.
+    fn random_graph(picks: &[(u8, u8, bool)]) -> GraphProto {
+        let mut names: Vec<String> = vec!["a".into(), "b".into(), "w".into()];
+        let mut nodes = Vec::new();
+        for (k, &(p, q, two)) in picks.iter().enumerate() {
+            let out = if k + 1 == picks.len() {
+                "y".to_string()
+            } else {
+                format!("t{k}")
+            };
+            let mut ins = vec![names[p as usize % names.len()].clone()];
+            if two {
+                ins.push(names[q as usize % names.len()].clone());
+            }
+            let ins: Vec<&str> = ins.iter().map(|s| s.as_str()).collect();
+            nodes.push(node("Op", &ins, &[&out]));
+            names.push(out);
+        }
+        GraphProto {
+            input: vec![named("a"), named("b")],
+            output: vec![named("y")],
+            initializer: vec![init("w")],
+            node: nodes,
+            ..Default::default()
+        }
+    }
+
+    /// The inputs each tensor depends on, computed directly (bit 0 = a, bit 1 = b).
+    fn deps_of(g: &GraphProto) -> HashMap<String, u8> {
+        let mut d: HashMap<String, u8> = [("a".to_string(), 1), ("b".to_string(), 2)].into();
+        for n in &g.node {
+            let m = n
+                .input
+                .iter()
+                .fold(0, |m, t| m | d.get(t).copied().unwrap_or(0));
+            d.insert(n.output[0].clone(), m);
+        }
+        d
+    }
+
+    proptest::proptest! {
+        /// Whatever the graph, a cut's trunks hold only nodes of their own input (or
+        /// constants), the head only fusion (or constant) nodes, every tensor a part reads is made in it or given
+        /// to it, and together they hold every node the output needs.
+        #[test]
+        fn a_cut_partitions_the_graph(picks in proptest::collection::vec((0u8..40, 0u8..40, proptest::bool::ANY), 1..30)) {
+            let g = random_graph(&picks);
+            let deps = deps_of(&g);
+            let Some(cut) = find_cut(&g) else {
+                // No cut only when the output does not read both inputs.
+                proptest::prop_assert!(deps["y"] != 3, "no cut of a fused graph");
+                return Ok(());
+            };
+            proptest::prop_assert_eq!(deps["y"], 3);
+            let mut covered: HashSet<String> = HashSet::new();
+            let check = |sub: &GraphProto, given: &[String], want: &dyn Fn(u8) -> bool| {
+                let mut have: HashSet<&str> = given.iter().map(|s| s.as_str()).collect();
+                have.insert("w");
+                for n in &sub.node {
+                    assert!(want(deps[&n.output[0]]), "node {} deps {}", n.output[0], deps[&n.output[0]]);
+                    for t in &n.input {
+                        assert!(have.contains(t.as_str()), "{t} read before it is made");
+                    }
+                    have.insert(&n.output[0]);
+                }
+                for o in &sub.output {
+                    assert!(have.contains(o.name.as_str()), "output {} not made", o.name);
+                }
+            };
+            for (i, outs) in &cut.trunks {
+                let t = trunk_graph(&g, *i, outs);
+                let input = [if *i == 0 { "a" } else { "b" }.to_string()];
+                let bit = 1u8 << i;
+                // Constant nodes (reading weights alone) go with whichever part reads them.
+                check(&t, &input, &|d| d == bit || d == 0);
+                covered.extend(t.node.iter().map(|n| n.output[0].clone()));
+            }
+            let h = head_graph(&g, &cut);
+            check(&h, &cut.head_inputs(), &|d| d != 1 && d != 2);
+            covered.extend(h.node.iter().map(|n| n.output[0].clone()));
+            // Every node on a path to y is in some part.
+            let whole = closure(&g, &["y".to_string()], &HashSet::new());
+            for n in &whole.node {
+                proptest::prop_assert!(covered.contains(&n.output[0]), "{} in no part", n.output[0]);
+            }
+        }
+    }
 }

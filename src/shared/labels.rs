@@ -357,6 +357,16 @@ impl Predictions {
     pub fn load(path: &Path, classes: &[String]) -> Result<Self, DataError> {
         let (bytes, sha256) = read_hashed(path)?;
         let text = String::from_utf8(bytes).map_err(|_| gj_err(path, "not UTF-8 text"))?;
+        Self::parse(&text, path, sha256, classes)
+    }
+
+    /// Parses the CSV's text (`path` and `sha256` are what errors and the manifest name).
+    pub fn parse(
+        text: &str,
+        path: &Path,
+        sha256: String,
+        classes: &[String],
+    ) -> Result<Self, DataError> {
         let bad = |line: usize, d: String| gj_err(path, format!("line {line}: {d}"));
         let mut p = Predictions {
             by_drive: Default::default(),
@@ -616,5 +626,47 @@ mod tests {
             e.contains("line 1") && e.contains("forest") && e.contains("off_road"),
             "{e}"
         );
+    }
+
+    fn scene_classes() -> Vec<String> {
+        ["industrial", "parking_lot", "off_road"]
+            .map(String::from)
+            .to_vec()
+    }
+
+    proptest::proptest! {
+        /// Any text: predictions or an error naming the file, never a panic.
+        #[test]
+        fn predictions_parser_never_panics(text in "(\\PC{0,12}[,\n]){0,40}") {
+            let _ = Predictions::parse(&text, Path::new("p.csv"), String::new(), &scene_classes());
+        }
+
+        /// Rows written in any order read back as "the latest at or before": checked against
+        /// a linear scan at every row's time and between rows.
+        #[test]
+        fn predictions_hold_the_latest_row(rows in proptest::collection::vec((0i64..50_000, 0usize..3, 0u8..3), 1..40)) {
+            let classes = scene_classes();
+            let drives = ["a", "b", ""];
+            let mut text = String::from("time_s,class,confidence,drive\n");
+            for (ms, c, d) in &rows {
+                text += &format!("{}.{:03},{},0.5,{}\n", ms / 1000, ms % 1000, classes[*c], drives[*d as usize]);
+            }
+            let p = Predictions::parse(&text, Path::new("p.csv"), String::new(), &classes).unwrap();
+            for drive in ["a", "b", "c"] {
+                for (ms, _, _) in &rows {
+                    for t in [ms * 1_000_000, ms * 1_000_000 + 500_000] {
+                        // The reference: among the rows of this drive or of none, the latest
+                        // at or before t; at equal times the drive's own row, then the last.
+                        let want = rows
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, r)| (drives[r.2 as usize] == drive || r.2 == 2) && r.0 * 1_000_000 <= t)
+                            .max_by_key(|(i, r)| (r.0, r.2 != 2, *i))
+                            .map(|(_, r)| (r.1, 0.5));
+                        proptest::prop_assert_eq!(p.at(drive, t), want, "{} at {}", drive, t);
+                    }
+                }
+            }
+        }
     }
 }
