@@ -521,3 +521,45 @@ fn manifest_dir() -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }
+
+/// An MCAP channel with an empty message_encoding (the spec requires one; some writers leave
+/// it out) was read as an unknown encoding, so none of its messages decoded. Its schema's
+/// encoding now says which: ros2msg / ros2idl → CDR, ros1msg → ROS1. Without a schema it
+/// stays unknown.
+#[test]
+fn regression_mcap_empty_message_encoding_follows_the_schema() {
+    let cases = [
+        ("ros2msg", "std_msgs/msg/Float64", Some(ugv_formats::Encoding::Cdr)),
+        ("ros1msg", "std_msgs/Float64", Some(ugv_formats::Encoding::Ros1)),
+        ("jsonschema", "x", Some(ugv_formats::Encoding::Other)),
+        ("", "", None),
+    ];
+    for (schema_encoding, name, want) in cases {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::Writer::new(&mut buf).unwrap();
+            let sid = if want.is_some() {
+                w.add_schema(name, schema_encoding, b"float64 data").unwrap()
+            } else {
+                0
+            };
+            let cid = w.add_channel(sid, "/x", "", &BTreeMap::new()).unwrap();
+            let header = mcap::records::MessageHeader {
+                channel_id: cid,
+                sequence: 0,
+                log_time: 1,
+                publish_time: 1,
+            };
+            w.write_to_known_channel(&header, &[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 248, 63])
+                .unwrap();
+            w.finish().unwrap();
+        }
+        let f = McapFile::from_bytes("empty-encoding.mcap", buf.into_inner()).unwrap();
+        let got = f.connections()[0].encoding;
+        assert_eq!(
+            got,
+            want.unwrap_or(ugv_formats::Encoding::Other),
+            "schema encoding {schema_encoding:?}"
+        );
+    }
+}

@@ -299,9 +299,14 @@ fn build_connections(
             ),
             None => (String::new(), String::new(), DefinitionFormat::None),
         };
-        let encoding = match ch.message_encoding.as_str() {
-            "ros1" => Encoding::Ros1,
-            "cdr" => Encoding::Cdr,
+        let encoding = match (ch.message_encoding.as_str(), schema) {
+            ("ros1", _) => Encoding::Ros1,
+            ("cdr", _) => Encoding::Cdr,
+            // No message encoding (the spec requires one; some writers leave it empty): the
+            // schema's encoding says which serialisation its messages use, as rosbag2's
+            // metadata does for a bag.
+            ("", Some(s)) if s.encoding == "ros1msg" => Encoding::Ros1,
+            ("", Some(s)) if s.encoding == "ros2msg" || s.encoding == "ros2idl" => Encoding::Cdr,
             _ => Encoding::Other,
         };
         conns.push(Connection {
