@@ -529,8 +529,16 @@ fn manifest_dir() -> PathBuf {
 #[test]
 fn regression_mcap_empty_message_encoding_follows_the_schema() {
     let cases = [
-        ("ros2msg", "std_msgs/msg/Float64", Some(ugv_formats::Encoding::Cdr)),
-        ("ros1msg", "std_msgs/Float64", Some(ugv_formats::Encoding::Ros1)),
+        (
+            "ros2msg",
+            "std_msgs/msg/Float64",
+            Some(ugv_formats::Encoding::Cdr),
+        ),
+        (
+            "ros1msg",
+            "std_msgs/Float64",
+            Some(ugv_formats::Encoding::Ros1),
+        ),
         ("jsonschema", "x", Some(ugv_formats::Encoding::Other)),
         ("", "", None),
     ];
@@ -539,7 +547,8 @@ fn regression_mcap_empty_message_encoding_follows_the_schema() {
         {
             let mut w = mcap::Writer::new(&mut buf).unwrap();
             let sid = if want.is_some() {
-                w.add_schema(name, schema_encoding, b"float64 data").unwrap()
+                w.add_schema(name, schema_encoding, b"float64 data")
+                    .unwrap()
             } else {
                 0
             };

@@ -876,3 +876,36 @@ fn manifest_dir() -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }
+
+/// A per-message-compressed Foxy `.db3` given without its metadata.yaml (one file on its
+/// own, or a directory that lost the yaml) was read with its zstd frames taken as CDR, and
+/// every message then failed to decode. Nothing in the db3 says it is compressed, but a
+/// payload that starts with the zstd magic cannot be CDR: it is read as compression_mode:
+/// MESSAGE, with a warning that says so.
+#[test]
+fn regression_lone_foxy_db3_with_zstd_messages_is_decompressed() {
+    let want = foxy_expected();
+    // The directory without its metadata.yaml: both files, all twelve messages.
+    let dir = tmpdir("foxy-noyaml");
+    copy_dir(&foxy_bag(), &dir);
+    std::fs::remove_file(dir.join("metadata.yaml")).unwrap();
+    let mut bag = Rosbag2::open(&dir).unwrap();
+    assert!(
+        bag.warnings()
+            .iter()
+            .any(|w| w.contains("no metadata.yaml") && w.contains("compression_mode: MESSAGE")),
+        "{:?}",
+        bag.warnings()
+    );
+    let (msgs, rep) = collect(&mut bag);
+    assert!(rep.damage.is_empty(), "{:?}", rep.damage);
+    assert_eq!(msgs, want);
+    // One file on its own: its messages, decompressed.
+    let mut one = Rosbag2::open_db3(&dir.join("foxy_message_zstd_0.db3")).unwrap();
+    let (msgs, rep) = collect(&mut one);
+    assert!(rep.damage.is_empty(), "{:?}", rep.damage);
+    assert!(!msgs.is_empty());
+    assert!(msgs.iter().all(|m| want.contains(m)), "{msgs:?}");
+    assert!(msgs.iter().all(|m| m.2.starts_with(&[0, 1, 0, 0])));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -291,6 +291,21 @@ impl Rosbag2 {
             }
         }
         let mut warnings = Vec::new();
+        if metadata.is_none() && !message_zstd {
+            // Without metadata.yaml nothing says a Foxy-era bag compressed every message
+            // (`compression_mode: MESSAGE`); its payloads then start with the zstd magic,
+            // which no CDR payload can (its encapsulation header starts with a zero byte).
+            if let Some((file, first)) = first_sqlite_payload(&parts, &files) {
+                if first.starts_with(ZSTD_MAGIC) {
+                    message_zstd = true;
+                    warnings.push(format!(
+                        "{}: no metadata.yaml, but the messages are zstd frames: read as \
+                         compression_mode: MESSAGE (each payload decompressed)",
+                        file.display()
+                    ));
+                }
+            }
+        }
         for (id, places) in &merger.empty_format {
             let c = &merger.conns[*id as usize];
             warnings.push(format!(
@@ -324,6 +339,20 @@ impl Rosbag2 {
     pub fn ros_distro(&self) -> Option<&str> {
         self.ros_distro.as_deref()
     }
+}
+
+/// The first message payload of the first sqlite3 part that has one, with its file.
+fn first_sqlite_payload<'f>(parts: &[Part], files: &'f [PathBuf]) -> Option<(&'f Path, Vec<u8>)> {
+    parts.iter().zip(files).find_map(|(part, f)| match part {
+        Part::Sqlite(p) => {
+            p.db.query_row("SELECT data FROM messages LIMIT 1", [], |r| {
+                r.get::<_, Vec<u8>>(0)
+            })
+            .ok()
+            .map(|d| (f.as_path(), d))
+        }
+        _ => None,
+    })
 }
 
 impl LogReader for Rosbag2 {
