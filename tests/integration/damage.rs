@@ -157,6 +157,11 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         )) && p.ends_with("nothing was lost (recovered)"),
         "{p}"
     );
+    // Without --scan the same: the chunk contradicts the index, so info does not answer
+    // from the index alone (it printed "none found" and the index's counts before).
+    let quick = ugv!["info", &path, "--json"].ok().json();
+    assert_eq!(quick["messages"], 10);
+    assert_eq!(quick["problems"], v["problems"]);
     let out = d.join("store");
     let o = ugv!["ingest", path, "--out", out].run();
     assert_eq!(o.code, 0, "nothing was lost: {}", o.stderr);
@@ -169,8 +174,12 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         b[size_at..size_at + 8].copy_from_slice(&1u64.to_le_bytes());
     });
     let path = lost.display().to_string();
-    let v = ugv!["info", path, "--json", "--scan"].code(3).json();
+    let v = ugv!["info", &path, "--json", "--scan"].code(3).json();
     assert_eq!(v["messages"], 0);
+    assert_eq!(
+        ugv!["info", &path, "--json"].code(3).json()["problems"],
+        v["problems"]
+    );
     let p = v["problems"][0].as_str().unwrap();
     assert!(
         p.starts_with(&format!("{path}: at byte {at}: expected the chunk record"))

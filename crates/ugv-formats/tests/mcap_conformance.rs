@@ -455,6 +455,17 @@ fn regression_mcap_garbled_chunk_length_recovers_through_chunk_index() {
         for garbled in [0x7FFF_FFFFu64, 3, body_len + 1] {
             let mut bad = clean.clone();
             bad[at + 1..at + 9].copy_from_slice(&garbled.to_le_bytes());
+            // The summary does not answer from the index (which the chunk contradicts), so
+            // `info` scans and lists the repair; its counts are the clean file's.
+            let mut f = McapFile::from_bytes("damaged.mcap", bad.clone()).unwrap();
+            let s = f.summary().unwrap();
+            assert!(!s.from_index, "{name} length {garbled}");
+            let mut clean_f = McapFile::from_bytes("clean.mcap", clean.clone()).unwrap();
+            let cs = clean_f.summary().unwrap();
+            assert!(cs.from_index || k > 0, "{name}");
+            let counts =
+                |s: &ugv_formats::Summary| s.topics.values().map(|t| t.count).collect::<Vec<_>>();
+            assert_eq!(counts(&s), counts(&cs), "{name} length {garbled}");
             let (got, rep) = read_image("damaged.mcap", bad.clone());
             assert_eq!(got.len(), want.len(), "{name} length {garbled}");
             assert_eq!(got, want, "{name} length {garbled}: every message, intact");

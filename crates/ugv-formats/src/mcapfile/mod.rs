@@ -340,6 +340,24 @@ impl LogReader for McapFile {
         if let Some(s) = self.summary_from_index() {
             return Ok(s);
         }
+        if self.a_chunk_contradicts_the_index() {
+            // The linear scan would stop at the garbled chunk; the read recovers it through
+            // the chunk index, so its figures are what a read delivers.
+            let mut per: BTreeMap<u32, TopicStats> = BTreeMap::new();
+            self.read(&Filter::default(), &mut |m: Message<'_>| {
+                add_stat(per.entry(m.connection).or_default(), m.log_time_ns);
+                ControlFlow::Continue(())
+            })?;
+            let compression = self.chunk_compressions();
+            let topics = (0..self.connections.len() as u32)
+                .map(|cid| (cid, per.get(&cid).cloned().unwrap_or_default()))
+                .collect();
+            return Ok(Summary {
+                topics,
+                compression,
+                from_index: false,
+            });
+        }
         if let Some(scan) = &self.scan {
             return Ok(self.summary_from_scan(scan));
         }

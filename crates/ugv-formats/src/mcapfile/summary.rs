@@ -43,22 +43,51 @@ impl McapFile {
         Some(v)
     }
 
+    /// Whether the chunk record at `c`'s offset is the one `c` describes (opcode and length).
+    pub(super) fn frames_as_indexed(&self, c: &records::ChunkIndex) -> bool {
+        let (Ok(at), Some(declared)) = (
+            usize::try_from(c.chunk_start_offset),
+            c.chunk_length.checked_sub(RECORD_PREFIX as u64),
+        ) else {
+            return false;
+        };
+        self.buf.get(at) == Some(&op::CHUNK) && le_u64(&self.buf, at + 1) == Some(declared)
+    }
+
+    /// Chunks per compression, from the chunk indexes.
+    pub(super) fn chunk_compressions(&self) -> BTreeMap<String, u64> {
+        let mut compression = BTreeMap::new();
+        for c in self.index.iter().flat_map(|ix| &ix.chunk_indexes) {
+            *compression
+                .entry(compression_name(&c.compression).to_string())
+                .or_insert(0u64) += 1;
+        }
+        compression
+    }
+
+    /// Whether some indexed chunk does not frame as its index entry says.
+    pub(super) fn a_chunk_contradicts_the_index(&self) -> bool {
+        self.indexed_chunks()
+            .is_some_and(|v| v.iter().any(|c| !self.frames_as_indexed(c)))
+    }
+
     /// Exact per-channel figures from statistics + message indexes, or `None` when the index
     /// cannot give them (no statistics, missing message indexes, counts that disagree).
     pub(super) fn summary_from_index(&self) -> Option<Summary> {
         let ix = self.index.as_ref()?;
         let st = ix.stats.as_ref()?;
-        let mut compression = BTreeMap::new();
-        for c in &ix.chunk_indexes {
-            *compression
-                .entry(compression_name(&c.compression).to_string())
-                .or_insert(0u64) += 1;
-        }
+        let compression = self.chunk_compressions();
         let mut per: BTreeMap<u16, TopicStats> = BTreeMap::new();
         if st.message_count > 0 {
             let chunks = self.indexed_chunks()?;
             for c in chunks {
                 if c.message_index_offsets.is_empty() {
+                    return None;
+                }
+                // A chunk record that does not frame as its index entry says (a garbled
+                // length) is recovered through the index and reported only by a pass over
+                // the messages: the index is not the answer then (`info` scans and lists it).
+                if !self.frames_as_indexed(c) {
                     return None;
                 }
                 for (&chan, &off) in &c.message_index_offsets {
