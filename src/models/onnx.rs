@@ -197,7 +197,7 @@ impl TractModel {
         match factor(&proto, dir, &m.contract) {
             Ok(Some((f, trunks))) => m.adopt(f, trunks),
             Ok(None) => {
-                m.inference.reason = Some("no fusion of two inputs in the graph to cut at (each output reads one input or none)".into())
+                m.inference.reason = Some("no fusion of two inputs in the graph to cut at: each output reads one input or none".into())
             }
             Err(e) => m.inference.reason = Some(format!("the graph cannot be split: {e:#}")),
         }

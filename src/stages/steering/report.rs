@@ -228,6 +228,27 @@ fn markdown(report: &Value, runs: &[ModelRun]) -> String {
             j("lidar_failed")
         );
     }
+    let _ = writeln!(s, "\nHow the conditions ran:\n");
+    for run in runs {
+        let i = &run.inference;
+        let how = if i.trunks_shared {
+            format!(
+                "each sensor's trunk ({}) once per sample, the fusion head per condition (checked against the whole graph at load: max |Δ| {})",
+                i.trunks.join(", "),
+                match i.check_max_abs_diff {
+                    Some(d) if d == 0.0 => "0".to_string(),
+                    Some(d) => format!("{d:.1e}"),
+                    None => "not measured".to_string(),
+                }
+            )
+        } else {
+            format!(
+                "the whole graph per condition: {}",
+                i.reason.as_deref().unwrap_or("")
+            )
+        };
+        let _ = writeln!(s, "- `{}`: {how}.", run.name);
+    }
     let _ = writeln!(s, "\nPer drive: `report.json` (`models[].per_drive`). Every prediction: `predictions.parquet`. Figures: `plots/<drive>-<condition>.png`.");
     s
 }
