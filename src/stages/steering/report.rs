@@ -236,7 +236,7 @@ fn markdown(report: &Value, runs: &[ModelRun]) -> String {
                 "each sensor's trunk ({}) once per sample, the fusion head per condition (checked against the whole graph at load: max |Δ| {})",
                 i.trunks.join(", "),
                 match i.check_max_abs_diff {
-                    Some(d) if d == 0.0 => "0".to_string(),
+                    Some(0.0) => "0".to_string(),
                     Some(d) => format!("{d:.1e}"),
                     None => "not measured".to_string(),
                 }
