@@ -1,6 +1,7 @@
 //! `ugvdata demo`: simulates a short corridor drive and a short campus drive, then runs every
 //! stage that exists on them and says where each output lies. It is the README's first
-//! command, so it needs nothing but the binary: the pipeline configs are built in.
+//! command, so it needs nothing but the binary: the pipeline configs and the shipped NetGated
+//! and scene classifier (fixtures/models/) are built in.
 
 use std::path::{Path, PathBuf};
 
@@ -13,7 +14,7 @@ use ugv_sim::world::WorldKind;
 use ugv_sim::SimOptions;
 
 use crate::config::PipelineConfig;
-use crate::stages::{dataset, ingest, lidar, odometry, release, simulate};
+use crate::stages::{dataset, ingest, lidar, odometry, release, simulate, steering};
 
 /// The corridor recipe, as shipped in `pipelines/`.
 pub const CORRIDOR_PIPELINE: &str = include_str!("../../pipelines/corridor-steering.toml");
@@ -21,6 +22,11 @@ pub const CORRIDOR_PIPELINE: &str = include_str!("../../pipelines/corridor-steer
 pub const CAMPUS_PIPELINE: &str = include_str!("../../pipelines/campus-environment.toml");
 /// The campus fusion recipe, as shipped in `pipelines/`.
 pub const ODOMETRY_PIPELINE: &str = include_str!("../../pipelines/campus-odometry.toml");
+
+/// The shipped NetGated (fixtures/models/netgated.onnx), run over the corridor dataset.
+pub const NETGATED_ONNX: &[u8] = include_bytes!("../../fixtures/models/netgated.onnx");
+/// The shipped scene classifier (fixtures/models/scene.onnx): EASF's λ on the campus drive.
+pub const SCENE_ONNX: &[u8] = include_bytes!("../../fixtures/models/scene.onnx");
 
 /// Demo options.
 #[derive(Debug, Clone)]
@@ -82,6 +88,7 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
     let demo = Demo {
         out,
         recipes: write_recipes(out)?,
+        models: write_models(out)?,
         seconds: req.seconds,
         bar,
     };
@@ -96,6 +103,9 @@ pub fn run(req: &DemoRequest, bar: &ProgressBar) -> anyhow::Result<DemoReport> {
             steps.push(demo.lidar(&d, &raw)?);
         }
         steps.push(demo.dataset(&d, &raw, &drive_dir)?);
+        if d.world == WorldKind::Corridor {
+            steps.push(demo.steering(&d)?);
+        }
         steps.push(demo.odometry(&d, &raw, &drive_dir)?);
     }
     steps.push(demo.release()?);
@@ -124,6 +134,17 @@ fn write_recipes(out: &Path) -> anyhow::Result<PathBuf> {
             .with_context(|| format!("writing {}", recipes.join(n).display()))?;
     }
     Ok(recipes)
+}
+
+/// The built-in models, written out so the report names files the user can run again.
+fn write_models(out: &Path) -> anyhow::Result<PathBuf> {
+    let dir = out.join("models");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (n, bytes) in [("netgated.onnx", NETGATED_ONNX), ("scene.onnx", SCENE_ONNX)] {
+        std::fs::write(dir.join(n), bytes)
+            .with_context(|| format!("writing {}", dir.join(n).display()))?;
+    }
+    Ok(dir)
 }
 
 /// One simulated drive of the demo.
@@ -184,6 +205,7 @@ impl DemoDrive {
 struct Demo<'a> {
     out: &'a Path,
     recipes: PathBuf,
+    models: PathBuf,
     seconds: f64,
     bar: &'a ProgressBar,
 }
@@ -333,7 +355,8 @@ impl Demo<'_> {
                 out: rep_dir.clone(),
                 labels: d.campus().then(|| raw.join("regions.geojson")),
                 predictions: None,
-                classifier: None,
+                // EASF's λ from the camera, as in the study, beside the region labels.
+                classifier: d.campus().then(|| self.models.join("scene.onnx")),
                 classify_every_s: 1.0 / 15.0,
                 // The study's 10 s pairs, shortened for demo drives too short to hold them.
                 rule: (self.seconds < 30.0).then(|| ugv_algo::traj::metrics::PairRule {
@@ -346,6 +369,41 @@ impl Demo<'_> {
                 force: true,
             })?;
             Ok(odometry_line(&o.summary))
+        })
+    }
+
+    /// The shipped NetGated over the corridor dataset, in the study's three conditions.
+    fn steering(&self, d: &DemoDrive) -> anyhow::Result<DemoStep> {
+        let rep_dir = self
+            .out
+            .join("reports")
+            .join(format!("{}-steering", d.name));
+        let what = format!("evaluating NetGated on the {} dataset", d.name);
+        self.step(what, "evaluate-steering", d, &rep_dir, || {
+            let o = steering::run(&steering::Request {
+                models: vec![self.models.join("netgated.onnx")],
+                dataset: self.out.join("datasets").join(d.name),
+                origin: None,
+                splits: Vec::new(),
+                out: rep_dir.clone(),
+                force: true,
+                progress: false,
+                whole_graph: false,
+            })?;
+            let scores = o.models.get("netgated");
+            let rmse = |c: &str| {
+                scores
+                    .and_then(|m| m.get(c))
+                    .map_or(f64::NAN, |s| s.rmse)
+            };
+            Ok(format!(
+                "{} samples, RMSE both {:.1} / camera failed {:.1} / LiDAR failed {:.1} (always the training mean: {:.1})",
+                o.samples,
+                rmse("both"),
+                rmse("camera_failed"),
+                rmse("lidar_failed"),
+                o.mean_predictor_rmse.get("netgated").copied().unwrap_or(f64::NAN)
+            ))
         })
     }
 
@@ -420,9 +478,11 @@ pub fn render(r: &DemoReport) -> String {
         "ugvdata demo (seed {}; repeat with --seed {})\n",
         r.seed, r.seed
     );
+    let w = r.steps.iter().map(|st| st.stage.len()).max().unwrap_or(0);
+    let indent = " ".repeat(w + 3);
     for st in &r.steps {
         s += &format!(
-            "  {:<13} {:<9} {:6.1} s  {}\n                -> {}\n",
+            "  {:<w$} {:<9} {:6.1} s  {}\n{indent}-> {}\n",
             st.stage, st.drive, st.seconds, st.result, st.output
         );
     }

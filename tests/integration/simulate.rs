@@ -289,6 +289,7 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         ("ingest", "corridor"),
         ("lidar", "corridor"),
         ("build-dataset", "corridor"),
+        ("evaluate-steering", "corridor"),
         ("evaluate-odometry", "corridor"),
         ("simulate", "campus"),
         ("ingest", "campus"),
@@ -311,8 +312,17 @@ fn demo_runs_the_pipeline_and_says_where_outputs_are() {
         .iter()
         .map(|m| m["method"].as_str().unwrap())
         .collect();
-    assert_eq!(methods, ["wheel", "vo", "rigid_ekf", "easf"]);
+    // EASF with λ from the built-in scene classifier, beside the region labels'.
+    assert_eq!(
+        methods,
+        ["wheel", "vo", "rigid_ekf", "easf", "easf_classifier"]
+    );
     assert!(out.join("reports/corridor/report.md").exists());
+    // The built-in NetGated over the corridor dataset, trunks shared across the conditions.
+    let steer = read_json(out.join("reports/corridor-steering/report.json"));
+    assert!(steer["samples"].as_u64().unwrap() >= 1, "{steer}");
+    assert_eq!(steer["models"][0]["inference"]["trunks_shared"], true);
+    assert!(out.join("models/netgated.onnx").exists());
     assert!(out
         .join("releases/corridor-steering-0.1.0/SHA256SUMS")
         .exists());
