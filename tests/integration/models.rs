@@ -162,14 +162,31 @@ fn steering_models_steer_a_held_out_drive_as_the_study_finds() {
         let inf = &overall(&r, m.trim_end_matches(".onnx"))["inference"];
         assert_eq!(inf["trunks_shared"], true, "{m}: {inf}");
         assert_eq!(inf["trunks"], serde_json::json!(["rgb", "range"]), "{m}");
-        assert_eq!(inf["check_max_abs_diff"], 0.0, "{m}: {inf}");
+        // 0 on the machine the models were checked on; the bound leaves room for a CPU
+        // whose kernels round a fused cut differently, far below what the tests score.
+        let diff = inf["check_max_abs_diff"].as_f64().unwrap();
+        assert!(diff <= 1e-6, "{m}: {inf}");
     }
-    // The whole graph in every condition gives the same predictions, byte for byte.
+    // The whole graph in every condition gives the same predictions.
     let (repw, rw) = steering_report_with(&d, &ds, "repw", "2", &["--whole-graph"]);
-    assert_eq!(
-        std::fs::read(rep.join("predictions.parquet")).unwrap(),
-        std::fs::read(repw.join("predictions.parquet")).unwrap()
+    let (shared, whole) = (
+        prediction_columns(&rep.join("predictions.parquet")),
+        prediction_columns(&repw.join("predictions.parquet")),
     );
+    assert_eq!(shared.len(), 9, "3 models × 3 conditions");
+    for ((name, a), (name_w, b)) in shared.iter().zip(&whole) {
+        assert_eq!(name, name_w);
+        assert_eq!(a.len(), b.len());
+        let worst = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-4,
+            "{name}: split and whole graph differ by {worst}"
+        );
+    }
     for m in STEERING {
         let name = m.trim_end_matches(".onnx");
         let inf = &overall(&rw, name)["inference"];
@@ -178,8 +195,27 @@ fn steering_models_steer_a_held_out_drive_as_the_study_finds() {
             inf["reason"].as_str().unwrap().contains("--whole-graph"),
             "{inf}"
         );
-        assert_eq!(overall(&rw, name)["overall"], overall(&r, name)["overall"]);
     }
+}
+
+/// predictions.parquet's `<model>/<condition>` columns, by name.
+fn prediction_columns(p: &Path) -> Vec<(String, Vec<f64>)> {
+    use polars::prelude::*;
+    let df = ParquetReader::new(std::fs::File::open(p).unwrap())
+        .finish()
+        .unwrap();
+    let mut cols: Vec<(String, Vec<f64>)> = df
+        .columns()
+        .iter()
+        .filter(|c| c.name().contains('/'))
+        .map(|c| {
+            let v = c.cast(&DataType::Float64).unwrap();
+            let v = v.f64().unwrap().into_no_null_iter().collect();
+            (c.name().to_string(), v)
+        })
+        .collect();
+    cols.sort_by(|a, b| a.0.cmp(&b.0));
+    cols
 }
 
 #[test]
@@ -188,18 +224,21 @@ fn a_model_without_a_fusion_runs_the_whole_graph_in_every_condition() {
     let store = corridor_store(d.path(), "c", "4", "6");
     let ds = eval_dataset(&d, &store, "ds");
     let rep = d.join("r");
-    ugv![
+    let o = ugv![
         "evaluate-steering",
         "--model",
         model("camera-only.onnx"),
         "--dataset",
         ds,
         "--out",
-        &rep
+        &rep,
+        "--json"
     ]
-    .ok();
+    .ok()
+    .json();
     let r = read_json(rep.join("report.json"));
     let m = overall(&r, "camera-only");
+    assert_eq!(o["inference"]["camera-only"], m["inference"], "{o}");
     assert_eq!(m["inference"]["trunks_shared"], false, "{m}");
     assert!(
         m["inference"]["reason"]

@@ -143,6 +143,8 @@ pub struct Outcome {
     pub models: BTreeMap<String, BTreeMap<String, metrics::Scores>>,
     /// RMSE of always predicting each model's training mean.
     pub mean_predictor_rmse: BTreeMap<String, f64>,
+    /// Per model, how the conditions ran (trunks shared or the whole graph).
+    pub inference: BTreeMap<String, models::Inference>,
 }
 
 fn model_name(p: &Path) -> String {

@@ -163,6 +163,10 @@ pub fn write(
         samples: rows.keys.len(),
         models: outcome_models,
         mean_predictor_rmse: mean_rmse,
+        inference: runs
+            .iter()
+            .map(|r| (r.name.clone(), r.inference.clone()))
+            .collect(),
     })
 }
 
