@@ -471,77 +471,45 @@ fn a_model_that_does_not_fit_is_refused_by_name() {
             .replace("height = 120", "height = 60"),
     );
     let ds = dataset_with(&d, &small, &store, "ds");
-    let e = ugv![
-        "evaluate-steering",
-        "--model",
-        model("netgated.onnx"),
-        "--dataset",
-        ds,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    // Every refusal exits 1 and publishes no report.
+    let refused = |m: &Path| {
+        let e = ugv![
+            "evaluate-steering",
+            "--model",
+            m,
+            "--dataset",
+            &ds,
+            "--out",
+            d.join("r")
+        ]
+        .code(1)
+        .stderr;
+        assert!(
+            !d.join("r").exists(),
+            "{}: a report was written",
+            m.display()
+        );
+        e
+    };
+    let e = refused(&model("netgated.onnx"));
     assert!(
         e.contains("`rgb`") && e.contains("3×120×160") && e.contains("3×60×80"),
         "{e}"
     );
-    assert!(!d.join("r").exists());
     // The scene model is not a steering model.
-    let e = ugv![
-        "evaluate-steering",
-        "--model",
-        model("scene.onnx"),
-        "--dataset",
-        ds,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let e = refused(&model("scene.onnx"));
     assert!(e.contains("Scene") && e.contains("Steering"), "{e}");
     // A file that is not ONNX, and an ONNX without a contract.
     let junk = d.write("junk.onnx", "not a model");
-    let e = ugv![
-        "evaluate-steering",
-        "--model",
-        junk,
-        "--dataset",
-        ds,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let e = refused(&junk);
     assert!(e.contains("junk.onnx") && e.contains("ONNX"), "{e}");
     // A graph whose `rgb` input is not the shape its contract promises.
-    let e = ugv![
-        "evaluate-steering",
-        "--model",
-        model("bad-shape.onnx"),
-        "--dataset",
-        &ds,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let e = refused(&model("bad-shape.onnx"));
     assert!(
         e.contains("input `rgb`") && e.contains("N×3×120×160") && e.contains("[N, 3, 60, 80]"),
         "{e}"
     );
-    let bare = model("no-contract.onnx");
-    let e = ugv![
-        "evaluate-steering",
-        "--model",
-        bare,
-        "--dataset",
-        ds,
-        "--out",
-        d.join("r")
-    ]
-    .code(1)
-    .stderr;
+    let e = refused(&model("no-contract.onnx"));
     assert!(e.contains("ugvdata.contract"), "{e}");
     // classify never overwrites a file it did not write.
     let mine = d.write("mine.csv", "my notes\n");
