@@ -117,55 +117,45 @@ pub fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
-/// Files at least this large are hashed through a mapping.
-const MAP_AT_LEAST: u64 = 1 << 20;
-/// Bytes hashed between two releases of the mapping's pages.
-const MAP_STEP: usize = 8 << 20;
+/// Bytes per `read` while hashing: small enough that the copy out of the page cache lands in
+/// the core's L2 and the hash reads it from there. Measured on the 655 MB peer bag (tmpfs,
+/// AMD EPYC, SHA-NI): 0.49–0.50 s with 64–128 KiB reads against 0.70 s with 192 KiB–8 MiB
+/// reads (a cliff: the copy then streams through memory, 0.27 s of system time instead of
+/// 0.08 s) and 0.59 s through a mapping (page faults). 64 KiB leaves room on cores with a
+/// 256 KiB L2.
+pub const READ_STEP: usize = 64 << 10;
 
-/// (size, hex sha256) of a file, streamed.
-///
-/// Large files are hashed through a read-only mapping, releasing the pages behind: copying
-/// them out with `read` cost as much system time as the hash took (tmpfs, 6.5 GB drive:
-/// 3.3 s of system time besides 4.3 s of SHA-256), and ingest hashes every input byte.
+/// (size, hex sha256) of a file, streamed in [`READ_STEP`] reads (memory stays flat however
+/// large the file: the page cache holds the file, not this process).
 pub fn sha256_file(path: &Path) -> std::io::Result<(u64, String)> {
     let mut f = std::fs::File::open(path)?;
-    if f.metadata()?.len() >= MAP_AT_LEAST {
-        // SAFETY: the file is opened read-only and only read through the map; a concurrent
-        // writer truncating it could fault, the contract every mmap-based reader here has.
-        if let Ok(m) = unsafe { memmap2::Mmap::map(&f) } {
-            return Ok((m.len() as u64, hex(&sha256_mapped(&m))));
-        }
-    }
+    advise_sequential(&f);
     let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
+    let mut buf = vec![0u8; READ_STEP];
     let mut size = 0u64;
     loop {
-        let n = f.read(&mut buf)?;
-        if n == 0 {
-            break;
-        }
+        let n = match f.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
         size += n as u64;
         h.update(&buf[..n]);
     }
     Ok((size, hex(&h.finalize())))
 }
 
-/// SHA-256 of a mapped file, dropping each step's pages from the resident set once hashed,
-/// so memory stays flat however large the file is.
-fn sha256_mapped(m: &memmap2::Mmap) -> [u8; 32] {
-    let _ = m.advise(memmap2::Advice::Sequential);
-    let mut h = Sha256::new();
-    let mut at = 0;
-    while at < m.len() {
-        let end = (at + MAP_STEP).min(m.len());
-        // One call maps the whole step instead of a fault per 64 KiB (a kernel without
-        // MADV_POPULATE_READ, before Linux 5.14, refuses it and the pages fault in as before).
-        let _ = m.advise_range(memmap2::Advice::PopulateRead, at, end - at);
-        h.update(&m[at..end]);
-        crate::mapped::release(m, at, end);
-        at = end;
+/// Tells the kernel a file is read front to back (a larger readahead on disks).
+pub fn advise_sequential(f: &std::fs::File) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a plain advisory call on a file descriptor this function borrows.
+        let _ = unsafe { libc::posix_fadvise(f.as_raw_fd(), 0, 0, libc::POSIX_FADV_SEQUENTIAL) };
     }
-    h.finalize()
+    #[cfg(not(target_os = "linux"))]
+    let _ = f;
 }
 
 #[cfg(test)]
@@ -182,8 +172,8 @@ mod tests {
             "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
         );
         assert_eq!(super::sha256_hex(b"abc"), h);
-        // A file hashed through the mapping, over several steps and a partial last one.
-        let big: Vec<u8> = (0..(super::MAP_STEP * 2 + 12_345))
+        // A file hashed over several reads and a partial last one.
+        let big: Vec<u8> = (0..(super::READ_STEP * 5 + 12_345))
             .map(|i| (i * 7 % 251) as u8)
             .collect();
         std::fs::write(&p, &big).unwrap();

@@ -312,6 +312,33 @@ fn a_log_changed_after_ingest_is_detected_by_the_range_crc() {
 }
 
 #[test]
+fn regression_a_log_cut_short_while_ingested_is_refused_not_checksummed_short() {
+    // The range CRCs are read with pread now (they were taken through a mapping, where a
+    // range past the end could not be sliced); a short read must still be an error naming
+    // the file and the range, never the CRC of fewer bytes.
+    let l = log(1 << 20);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("b.ublob");
+    let mut w = BlobWriter::create(&p, 64 << 10, 1).unwrap();
+    w.set_origin(Some(origin(&l))).unwrap();
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&l.path)
+        .unwrap();
+    f.set_len(700_000).unwrap();
+    let _ = w.put(&l.map[600_000..800_000]);
+    let e = w
+        .finish()
+        .err()
+        .expect("a range past the end is refused")
+        .to_string();
+    assert!(
+        e.contains("drive.bag") && e.contains("600000") && e.contains("700000 bytes now"),
+        "{e}"
+    );
+}
+
+#[test]
 fn a_writer_without_references_writes_the_first_layout() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("b.ublob");

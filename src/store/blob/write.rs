@@ -92,30 +92,11 @@ pub struct BlobWriter {
     worker: Option<std::thread::JoinHandle<Result<(u64, String), BlobError>>>,
 }
 
-/// An input mapped by the worker, and how far its pages have been released.
-struct MappedLog {
-    map: memmap2::Mmap,
-    released: usize,
-}
-
-/// Bytes of an input passed between two releases of its mapped pages (one `madvise` per
-/// range would be one per camera frame; a larger step only holds more pages resident).
-const RELEASE_STEP: usize = 4 << 20;
-
-impl MappedLog {
-    /// Drops the pages before `at` from the resident set (the kernel's fault-around leaves
-    /// pages mapped around every range summed, so all of them, not only the ranges).
-    fn release_before(&mut self, at: usize) {
-        use crate::mapped::PAGE;
-        if at < self.released {
-            // A range before the last release (a log read out of file order): start over.
-            self.released = at / PAGE * PAGE;
-        } else if at >= self.released + RELEASE_STEP {
-            let to = (at / PAGE * PAGE).min(self.map.len());
-            crate::mapped::release(&self.map, self.released, to);
-            self.released = to;
-        }
-    }
+/// An input the worker checksums source ranges of, and a buffer to read them through.
+struct SourceLog {
+    file: std::fs::File,
+    /// Its size when opened: a range past it means the log changed under the ingest.
+    len: u64,
 }
 
 /// The chunk index while the file is written: entries leave memory for a spool file beside
@@ -214,8 +195,10 @@ struct Worker {
     raw_left: u32,
     compressor: zstd::bulk::Compressor<'static>,
     scratch: Vec<u8>,
-    /// The inputs, mapped, to checksum source ranges without copying them.
-    logs: BTreeMap<u32, MappedLog>,
+    /// The inputs, open, to checksum source ranges.
+    logs: BTreeMap<u32, SourceLog>,
+    /// What a source range is read through, [`crate::hash::READ_STEP`] bytes at a time.
+    range_buf: Vec<u8>,
     hash: crate::hash::HashHandle,
 }
 
@@ -266,11 +249,12 @@ impl Worker {
     }
 
     /// Records a source range with its CRC, which a reader checks before using the range.
-    /// The CRC is taken through a mapping of the input (its pages are in the page cache:
-    /// the log is being read), whose pages are dropped again once summed; reading the
-    /// ranges back with `pread` copied every referenced byte (2.7 s of system time on a
-    /// 6.5 GB drive).
+    /// The range is read with `pread` in [`crate::hash::READ_STEP`] pieces (its pages are in
+    /// the page cache: the log is being read), so the copy stays in the core's cache: on the
+    /// 655 MB peer bag 0.10 s against 0.29 s through a mapping (page faults) and 0.31 s with
+    /// one read per range (point clouds of ~100 KB and more stream the copy through memory).
     fn source(&mut self, s: Span) -> Result<(), BlobError> {
+        use std::os::unix::fs::FileExt;
         let io = |source| BlobError::Io {
             path: s.path.to_path_buf(),
             source,
@@ -278,29 +262,38 @@ impl Worker {
         let log = match self.logs.entry(s.file) {
             std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
             std::collections::btree_map::Entry::Vacant(v) => {
-                let f = std::fs::File::open(&s.path).map_err(io)?;
-                // SAFETY: the input is opened read-only and only read through the map; the
-                // log reader maps the same file the same way.
-                let map = unsafe { memmap2::Mmap::map(&f) }.map_err(io)?;
-                let _ = map.advise(memmap2::Advice::Sequential);
-                v.insert(MappedLog { map, released: 0 })
+                let file = std::fs::File::open(&s.path).map_err(io)?;
+                let len = file.metadata().map_err(io)?.len();
+                v.insert(SourceLog { file, len })
             }
         };
-        let (start, end) = (s.start as usize, s.end as usize);
-        let Some(bytes) = log.map.get(start..end) else {
-            return Err(BlobError::SourceChanged {
-                path: s.path.to_path_buf(),
-                start: s.start,
-                end: s.end,
-                what: format!("the file is {} bytes now", log.map.len()),
-            });
+        let changed = |what: String| BlobError::SourceChanged {
+            path: s.path.to_path_buf(),
+            start: s.start,
+            end: s.end,
+            what,
         };
-        let crc = crc32fast::hash(bytes);
-        log.release_before(start);
+        if s.end > log.len {
+            return Err(changed(format!("the file is {} bytes now", log.len)));
+        }
+        let mut crc = crc32fast::Hasher::new();
+        let mut at = s.start;
+        while at < s.end {
+            let want = ((s.end - at) as usize).min(self.range_buf.len());
+            let n = match log.file.read_at(&mut self.range_buf[..want], at) {
+                Ok(0) => return Err(changed(format!("it ends at byte {at} now"))),
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(io(e)),
+            };
+            crc.update(&self.range_buf[..n]);
+            at += n as u64;
+        }
+        let crc = crc.finalize();
         let entry = Entry {
             offset: s.start,
             stored: 0,
-            raw: (end - start) as u32,
+            raw: (s.end - s.start) as u32,
             codec: CODEC_SOURCE,
             file: s.file,
             crc,
@@ -361,6 +354,7 @@ fn run_worker(
         compressor,
         scratch: Vec::new(),
         logs: BTreeMap::new(),
+        range_buf: vec![0; crate::hash::READ_STEP],
         hash,
     };
     let mut chunks = 0;
