@@ -329,8 +329,7 @@ fn regression_a_log_cut_short_while_ingested_is_refused_not_checksummed_short() 
     let _ = w.put(&l.map[600_000..800_000]);
     let e = w
         .finish()
-        .err()
-        .expect("a range past the end is refused")
+        .expect_err("a range past the end is refused")
         .to_string();
     assert!(
         e.contains("drive.bag") && e.contains("600000") && e.contains("700000 bytes now"),
