@@ -24,14 +24,28 @@ Work units (docs/scale.md): `--part` does the costly half for some drives and wr
 directory; `--merge PART...` turns parts into the dataset `build-dataset` builds over the same \
 drives, byte for byte:\n  \
 ugvdata build-dataset --pipeline P --part --drives drives/c1 --out parts/c1\n  \
-ugvdata build-dataset --pipeline P --merge parts/c1 parts/c2 --out datasets/steer")]
+ugvdata build-dataset --pipeline P --merge parts/c1 parts/c2 --out datasets/steer\n\n\
+From raw logs in one run: `--ingest LOG... --store DIR` ingests one drive's logs into DIR (as \
+`ugvdata ingest LOG... --pipeline P --out DIR` would) and builds the dataset from it and any \
+--drives; the samples are made while the logs are still being hashed, so this is faster than \
+the two commands one after the other, and both outputs are the same bytes:\n  \
+ugvdata build-dataset --pipeline pipelines/corridor-steering.toml --ingest drive.bag velodyne.pcap \\\n      --store drives/d1 --out datasets/steer")]
 pub struct DatasetArgs {
     /// Pipeline config with a [dataset] section (pipelines/*.toml).
     #[arg(long)]
     pipeline: PathBuf,
     /// Drive stores (from `ugvdata ingest`), optionally tagged with a route: DIR@ROUTE.
-    #[arg(long, required_unless_present = "merge", num_args = 1..)]
+    #[arg(long, required_unless_present_any = ["merge", "ingest"], num_args = 1..)]
     drives: Vec<String>,
+    /// Raw logs of one drive (files or rosbag2 directories) to ingest into --store first.
+    #[arg(long, num_args = 1.., value_name = "LOG", requires = "store", conflicts_with_all = ["merge", "part"])]
+    ingest: Vec<PathBuf>,
+    /// The drive store --ingest writes, optionally tagged with a route: DIR@ROUTE.
+    #[arg(long, value_name = "DIR", requires = "ingest")]
+    store: Option<String>,
+    /// With --ingest: copy every payload into the store instead of referencing the logs.
+    #[arg(long, requires = "ingest")]
+    copy_payloads: bool,
     /// Dataset directory to create (a part directory with --part).
     #[arg(long, short)]
     out: PathBuf,
@@ -50,7 +64,8 @@ pub struct DatasetArgs {
     /// Worker threads (default: all cores); output is identical for any count.
     #[arg(long)]
     threads: Option<usize>,
-    /// Rebuild even when an existing dataset is there (only an earlier dataset is replaced).
+    /// Rebuild even when an existing dataset is there (only an earlier dataset is replaced;
+    /// with --ingest, also an earlier drive store at --store).
     #[arg(long)]
     force: bool,
     /// Print a machine-readable JSON summary.
@@ -74,20 +89,26 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
             .with_context(|| format!("merging parts into dataset {}", a.out.display()))?;
         return finish(&o, a.json);
     }
+    let mut drives: Vec<dataset::DriveSpec> = a
+        .drives
+        .iter()
+        .map(|d| dataset::DriveSpec::parse(d))
+        .collect();
+    let store = a.store.as_deref().map(dataset::DriveSpec::parse);
+    drives.extend(store.clone());
     let req = dataset::BuildRequest {
-        pipeline: a.pipeline,
-        drives: a
-            .drives
-            .iter()
-            .map(|d| dataset::DriveSpec::parse(d))
-            .collect(),
+        pipeline: a.pipeline.clone(),
+        drives,
         out: a.out.clone(),
         format: a.format.unwrap_or_else(dataset::shards::FormatSet::all),
-        labels: a.labels,
+        labels: a.labels.clone(),
         force: a.force,
         progress,
         keep_all: false,
     };
+    if let Some(store) = store {
+        return from_logs(&a, &store.dir, &req);
+    }
     if a.part {
         let o = with_threads(a.threads, || dataset::part::build_part(&req))?
             .with_context(|| format!("building dataset part {}", a.out.display()))?;
@@ -101,6 +122,38 @@ pub fn run(a: DatasetArgs) -> anyhow::Result<i32> {
     let o = with_threads(a.threads, || dataset::build(&req))?
         .with_context(|| format!("building dataset {}", a.out.display()))?;
     finish(&o, a.json)
+}
+
+/// `--ingest`: the drive store and the dataset in one run; exit 3 when damaged input lost
+/// data, as `ingest`'s.
+fn from_logs(
+    a: &DatasetArgs,
+    store: &std::path::Path,
+    req: &dataset::BuildRequest,
+) -> anyhow::Result<i32> {
+    let config = ugvdata::config::PipelineConfig::load(&a.pipeline)?;
+    let ingest = ugvdata::stages::ingest::IngestRequest {
+        inputs: &a.ingest,
+        out: store,
+        config: &config.ingest,
+        topics: None,
+        force: a.force,
+        copy_payloads: a.copy_payloads,
+    };
+    let bar = super::term::progress(!a.json, "ingest");
+    let (drive, o) = with_threads(a.threads, || {
+        ugvdata::stages::from_logs::run(&ingest, req, &bar)
+    })?
+    .with_context(|| format!("building dataset {}", a.out.display()))?;
+    let m = &drive.manifest;
+    if a.json {
+        let mut v = serde_json::to_value(&o)?;
+        v["drive"] = super::ingest::summary_json(&drive.dir, m);
+        print_json(&v)?;
+    } else {
+        print_out(&(super::ingest::render(&drive.dir, m) + &render(&o)))?;
+    }
+    Ok(if m.lossy { exit::DATA_LOSS } else { exit::OK })
 }
 
 fn finish(o: &dataset::BuildOutcome, json: bool) -> anyhow::Result<i32> {

@@ -80,7 +80,7 @@ pub fn run(a: IngestArgs) -> anyhow::Result<i32> {
 }
 
 /// The `--json` summary: the manifest's sources and streams, without per-stream detail.
-fn summary_json(dir: &std::path::Path, m: &DriveManifest) -> serde_json::Value {
+pub(super) fn summary_json(dir: &std::path::Path, m: &DriveManifest) -> serde_json::Value {
     serde_json::json!({
         "drive": dir.display().to_string(),
         "lossy": m.lossy,
@@ -101,7 +101,7 @@ fn summary_json(dir: &std::path::Path, m: &DriveManifest) -> serde_json::Value {
 }
 
 /// The text summary: one aligned line per stream, then skipped topics and problems.
-fn render(dir: &std::path::Path, m: &DriveManifest) -> String {
+pub(super) fn render(dir: &std::path::Path, m: &DriveManifest) -> String {
     let mut s = format!("drive store: {}\n", dir.display());
     // Columns as wide as their widest entry (names and topics of real logs run
     // long; fixed widths misaligned them).

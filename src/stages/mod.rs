@@ -3,6 +3,7 @@
 pub mod classify;
 pub mod dataset;
 pub mod demo;
+pub mod from_logs;
 pub mod info;
 pub mod ingest;
 pub mod lidar;

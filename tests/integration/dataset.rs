@@ -462,6 +462,32 @@ fn bad_configs_missing_roles_and_empty_results_are_clear_errors() {
 }
 
 #[test]
+fn regression_labels_for_a_recipe_without_environment_labels_are_refused() {
+    // The steering recipe labels no environments; --labels was silently ignored.
+    let d = Dir::new();
+    let (_, a) = drive(d.path(), "c", "corridor", None, "2", "9");
+    let labels = d.write("regions.geojson", "{}");
+    let err = ugv![
+        "build-dataset",
+        "--pipeline",
+        pipeline("corridor-steering.toml"),
+        "--drives",
+        a,
+        "--labels",
+        labels,
+        "--out",
+        d.join("ds")
+    ]
+    .code(1)
+    .stderr;
+    assert!(
+        err.contains("regions.geojson") && err.contains("labels no environments"),
+        "{err}"
+    );
+    assert!(!d.join("ds").exists());
+}
+
+#[test]
 fn peer_written_drive_equals_an_independent_computation() {
     let Some(py) = python() else {
         eprintln!("note: UGVDATA_PYTHON is not set; the independent peer computation is skipped");

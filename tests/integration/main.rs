@@ -3,6 +3,7 @@
 mod cli;
 mod damage;
 mod dataset;
+mod from_logs;
 mod info;
 mod ingest;
 mod lidar;

@@ -341,6 +341,14 @@ fn load_config(pipeline: &Path) -> Result<(PipelineConfig, DatasetConfig), Build
 /// The environment labels the recipe asks for, from `--labels` or the config's path.
 fn load_labels(req: &BuildRequest, cfg: &DatasetConfig) -> Result<LabelSource, BuildError> {
     if !cfg.labels.contains(&Label::Environment) {
+        if let Some(l) = &req.labels {
+            // It was ignored once: a user who passes labels expects them in the samples.
+            return Err(BuildError::Config(format!(
+                "--labels {}: the recipe {} labels no environments ([dataset] labels has no \"environment\"), so the file would not be used",
+                l.display(),
+                req.pipeline.display()
+            )));
+        }
         return Ok(LabelSource::None);
     }
     let path = labels::label_path(req.labels.as_deref(), cfg.environment.path.as_deref(), &req.pipeline)
@@ -439,6 +447,54 @@ fn schedule_applies(cfg: &DatasetConfig) -> bool {
 
 /// Runs a build.
 pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
+    build_inner(req, None::<Staged<'_, fn() -> Result<(), BuildError>>>).map_err(|e| match e {
+        StagedError::Build(e) => e,
+        StagedError::Publish(e) => e,
+    })
+}
+
+/// A drive store the same run is still writing (`build-dataset --ingest`): `req.drives`
+/// names it by the directory it will be published to (`dir`), its files are read where they
+/// are staged, and `publish` publishes it once every sample is written — before the
+/// manifest, which records the published `drive.json`'s sha256.
+pub struct Staged<'a, P> {
+    /// The drive's directory once published (as in `req.drives`).
+    pub dir: &'a Path,
+    /// Where it can be read now.
+    pub staged: &'a Path,
+    /// Publishes it (waits for whatever it still computes).
+    pub publish: P,
+}
+
+/// An error of [`build_staged`]: the build's, or the staged drive's publishing.
+#[derive(Debug)]
+pub enum StagedError<E> {
+    /// The build failed.
+    Build(BuildError),
+    /// Publishing the staged drive failed.
+    Publish(E),
+}
+
+/// [`build`], with one drive read while it is staged and published before the manifest is
+/// written: the dataset is byte for byte the one `build` makes from the published drive.
+/// Never reports `up to date` (the drive's hash is not known before its samples are made).
+pub fn build_staged<E, P: FnOnce() -> Result<(), E>>(
+    req: &BuildRequest,
+    staged: Staged<'_, P>,
+) -> Result<BuildOutcome, StagedError<E>> {
+    build_inner(req, Some(staged))
+}
+
+impl<E> From<BuildError> for StagedError<E> {
+    fn from(e: BuildError) -> Self {
+        StagedError::Build(e)
+    }
+}
+
+fn build_inner<E, P: FnOnce() -> Result<(), E>>(
+    req: &BuildRequest,
+    staged: Option<Staged<'_, P>>,
+) -> Result<BuildOutcome, StagedError<E>> {
     let (pipeline, mut cfg) = load_config(&req.pipeline)?;
     if req.keep_all {
         cfg.steering.rebalance = Rebalance::None;
@@ -446,14 +502,13 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
         cfg.environment.max_per_class = 0;
     }
     if req.drives.is_empty() {
-        return Err(BuildError::Config(
-            "no drives given (--drives DIR[@ROUTE]...)".into(),
-        ));
+        return Err(BuildError::Config("no drives given (--drives DIR[@ROUTE]...)".into()).into());
     }
     let label_source = load_labels(req, &cfg)?;
-    let mut ctxs = open_drives(req, &cfg, &label_source)?;
-    let inputs_hash = inputs_hash(&cfg, &ctxs, label_source.sha256(), req.format);
-    if !req.force && req.out.is_dir() {
+    let at = staged.as_ref().map(|s| (s.dir, s.staged));
+    let mut ctxs = open_drives(req, &cfg, &label_source, at)?;
+    let mut inputs_hash = inputs_hash(&cfg, &ctxs, label_source.sha256(), req.format);
+    if staged.is_none() && !req.force && req.out.is_dir() {
         if let Some(o) = up_to_date(&req.out, &inputs_hash) {
             return Ok(o);
         }
@@ -461,7 +516,7 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     let mut inputs: Vec<PathBuf> = req.drives.iter().map(|d| d.dir.clone()).collect();
     inputs.push(req.pipeline.clone());
     inputs.extend(req.labels.clone());
-    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs)?;
+    let staging = Staging::begin(&req.out, OUTPUT, req.force, &inputs).map_err(BuildError::from)?;
 
     let (mut plan, per_drive) = plan_drives(&mut ctxs, &cfg, &label_source)?;
     let mut drops = total_drops(per_drive.into_iter().map(|d| d.0));
@@ -472,7 +527,7 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     plan.shrink_to_fit();
     keep_used_frames(&mut plan, &mut ctxs);
     if plan.is_empty() {
-        return Err(no_samples(&drops));
+        return Err(no_samples(&drops).into());
     }
     let schedule_applies = schedule_applies(&cfg);
     if schedule_applies {
@@ -482,37 +537,64 @@ pub fn build(req: &BuildRequest) -> Result<BuildOutcome, BuildError> {
     let tmp = staging.dir().to_path_buf();
     let sink = ShardSink::new(&ctxs, &cfg, req.format, &tmp);
     let written = write_all(req.progress, req.format, &cfg, &ctxs, &plan, sink)
-        .and_then(|(sink, skews)| sink.close(skews));
-    let outcome = written.and_then(|w| {
-        let f = Finish {
-            out: &req.out,
-            cfg: &cfg,
-            pipeline: &pipeline,
-            drives: &ctxs,
-            plan: &plan,
-            drops,
-            balance_before,
-            labels_sha256: label_source.sha256(),
-            inputs_hash: &inputs_hash,
-            tmp: &tmp,
-            schedule_applies,
-            class_cap,
-        };
-        finish(f, w)
-    })?;
-    staging.publish()?;
+        .and_then(|(sink, skews)| sink.close(skews))?;
+    if let Some(st) = staged {
+        (st.publish)().map_err(StagedError::Publish)?;
+        reopen_published(&mut ctxs, st.staged, st.dir)?;
+        inputs_hash = self::inputs_hash(&cfg, &ctxs, label_source.sha256(), req.format);
+    }
+    let f = Finish {
+        out: &req.out,
+        cfg: &cfg,
+        pipeline: &pipeline,
+        drives: &ctxs,
+        plan: &plan,
+        drops,
+        balance_before,
+        labels_sha256: label_source.sha256(),
+        inputs_hash: &inputs_hash,
+        tmp: &tmp,
+        schedule_applies,
+        class_cap,
+    };
+    let outcome = finish(f, written)?;
+    staging.publish().map_err(BuildError::from)?;
     Ok(outcome)
 }
 
+/// Swaps the staged drive's store for the published one: same streams, the final
+/// `drive.json` (inputs' sha256s filled in) and its sha256.
+fn reopen_published(ctxs: &mut [DriveCtx], staged: &Path, dir: &Path) -> Result<(), BuildError> {
+    for ctx in ctxs.iter_mut().filter(|c| c.drive.dir == staged) {
+        let drive = Drive::open(dir)?;
+        if drive.manifest.streams != ctx.drive.manifest.streams {
+            return Err(BuildError::Config(format!(
+                "{}: the published drive store's streams differ from the staged store's the samples were made from",
+                dir.display()
+            )));
+        }
+        let dj = dir.join("drive.json");
+        ctx.drive_json_sha256 = crate::hash::sha256_file(&dj).map_err(io_err(&dj))?.1;
+        ctx.drive = drive;
+    }
+    Ok(())
+}
+
+/// Opens every drive of the request; `staged` is (published dir, staged dir) of a drive
+/// read before it is published.
 fn open_drives(
     req: &BuildRequest,
     cfg: &DatasetConfig,
     label_source: &LabelSource,
+    staged: Option<(&Path, &Path)>,
 ) -> Result<Vec<DriveCtx>, BuildError> {
     let mut ctxs = req
         .drives
         .iter()
-        .map(|spec| open_drive(spec, cfg, label_source))
+        .map(|spec| {
+            let at = staged.and_then(|(dir, at)| (spec.dir == dir).then_some(at));
+            open_drive(spec, cfg, label_source, at)
+        })
         .collect::<Result<Vec<_>, _>>()?;
     ctxs.sort_by(|a, b| a.name.cmp(&b.name));
     for w in ctxs.windows(2) {
@@ -533,14 +615,10 @@ fn open_drive(
     spec: &DriveSpec,
     cfg: &DatasetConfig,
     label_source: &LabelSource,
+    staged_at: Option<&Path>,
 ) -> Result<DriveCtx, BuildError> {
-    let drive = Drive::open(&spec.dir)?;
-    let base = spec
-        .dir
-        .canonicalize()
-        .ok()
-        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .unwrap_or_else(|| "drive".into());
+    let drive = Drive::open(staged_at.unwrap_or(&spec.dir))?;
+    let base = dir_name(&spec.dir);
     let name = crate::shared::key_safe(&base);
     let split = split_of(spec, cfg, &name, &base)?;
     let dj = drive.dir.join("drive.json");
@@ -614,6 +692,22 @@ fn open_drive(
         scans_seen: 0,
         lidar_model: None,
     })
+}
+
+/// A drive directory's name as the dataset calls it: its canonical path's last component
+/// (so `.` and `d1/` name the drive), also for a directory not published yet.
+fn dir_name(dir: &Path) -> String {
+    let canonical = dir.canonicalize().ok().or_else(|| {
+        let name = dir.file_name()?;
+        let parent = match dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        Some(parent.canonicalize().ok()?.join(name))
+    });
+    canonical
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| "drive".into())
 }
 
 /// The split a drive goes to: by its name (`name`, or the directory's `base` name) or its

@@ -135,7 +135,7 @@ pub fn build_part(req: &BuildRequest) -> Result<PartOutcome, BuildError> {
         ));
     }
     let label_source = load_labels(req, &cfg)?;
-    let mut ctxs = open_drives(req, &cfg, &label_source)?;
+    let mut ctxs = open_drives(req, &cfg, &label_source, None)?;
     // "part" keeps a part's hash apart from a dataset's over the same inputs.
     let inputs_hash = schedule::rank_hash(&format!(
         "part:{}",

@@ -86,6 +86,16 @@ pub enum IngestError {
     /// Nothing to do.
     #[error("no inputs given")]
     NoInputs,
+    /// An input's size changed between reading and hashing it.
+    #[error("{}: {read} bytes when it was read, {hashed} when it was hashed: the log changed during the ingest; ingest it again once it is complete", path.display())]
+    InputChanged {
+        /// The input file.
+        path: PathBuf,
+        /// Its size when its messages were read.
+        read: u64,
+        /// Its size when it was hashed.
+        hashed: u64,
+    },
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IngestError + '_ {
@@ -203,6 +213,14 @@ fn is_drive_manifest(v: &serde_json::Value) -> bool {
 
 /// Runs an ingest; progress goes to `bar` (pass a hidden bar to stay quiet).
 pub fn ingest(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<IngestOutcome, IngestError> {
+    begin(req, bar)?.finish()
+}
+
+/// Reads the inputs into a staged drive store and returns while their sha256s are still
+/// being computed (on another thread): the store can be read at [`Pending::staged`] (a later
+/// stage can start on it, `build-dataset --ingest`), and [`Pending::finish`] waits for the
+/// hashes and publishes it. Dropping a `Pending` removes the staged store.
+pub fn begin(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<Pending, IngestError> {
     if req.inputs.is_empty() {
         return Err(IngestError::NoInputs);
     }
@@ -217,13 +235,132 @@ pub fn ingest(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<IngestOutcom
     let tmp = staging.dir().to_path_buf();
     std::fs::create_dir_all(tmp.join("tables")).map_err(io_err(&tmp))?;
     std::fs::create_dir_all(tmp.join("blobs")).map_err(io_err(&tmp))?;
-    let manifest = ingest_into(req, &mut readers, &tmp, bar)?;
-    refuse_equal_content(&manifest)?;
-    staging.publish()?;
-    Ok(IngestOutcome {
-        manifest,
-        dir: req.out.to_path_buf(),
+    let drive_files =
+        payloads::DriveFiles::new(readers.iter().map(|r| source_files(r.as_ref())).collect());
+    // Hash the inputs on another core while this one parses them.
+    let lists = drive_files.lists().to_vec();
+    let hasher = std::thread::Builder::new()
+        .name("ingest-sha256".into())
+        .spawn(move || hash_files(&lists))
+        .map_err(io_err(&tmp))?;
+    let manifest = read_into(req, &mut readers, &drive_files, &tmp, bar)?;
+    Ok(Pending {
+        staging,
+        manifest: Some(manifest),
+        hasher: Some(hasher),
+        out: req.out.to_path_buf(),
     })
+}
+
+/// A drive store whose tables and blobs are written, waiting for its inputs' sha256s.
+pub struct Pending {
+    staging: Staging,
+    /// The manifest with every input's sha256 still empty (written so as `drive.json`);
+    /// taken by `finish`.
+    manifest: Option<DriveManifest>,
+    hasher: Option<std::thread::JoinHandle<Result<Vec<Vec<Hashed>>, IngestError>>>,
+    out: PathBuf,
+}
+
+impl Pending {
+    /// Where the store can be read before it is published (`drive.json` lacks the hashes).
+    pub fn staged(&self) -> &Path {
+        self.staging.dir()
+    }
+
+    /// The directory it is published to.
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+
+    /// Waits for the hashes, writes the final `drive.json` and publishes the store.
+    pub fn finish(mut self) -> Result<IngestOutcome, IngestError> {
+        let hashed = self
+            .hasher
+            .take()
+            .expect("a pending ingest is finished once")
+            .join()
+            .expect("hash thread")?;
+        let mut manifest = self
+            .manifest
+            .take()
+            .expect("a pending ingest is finished once");
+        for (s, files) in manifest.sources.iter_mut().zip(hashed) {
+            for (f, h) in s.files.iter_mut().zip(files) {
+                let h: Hashed = h;
+                if h.size != f.size {
+                    // The file grew or shrank while it was read: what the tables hold and
+                    // what the hash covers would be two different files.
+                    return Err(IngestError::InputChanged {
+                        path: h.path,
+                        read: f.size,
+                        hashed: h.size,
+                    });
+                }
+                f.sha256 = h.sha256;
+            }
+        }
+        manifest.inputs_hash = drive_inputs_hash(&manifest.config, &manifest.sources);
+        write_manifest(self.staging.dir(), &manifest)?;
+        refuse_equal_content(&manifest)?;
+        self.staging.publish()?;
+        Ok(IngestOutcome {
+            manifest,
+            dir: self.out,
+        })
+    }
+}
+
+/// An input file as hashed.
+struct Hashed {
+    path: PathBuf,
+    size: u64,
+    sha256: String,
+}
+
+/// (size, sha256) of every input file, per source.
+fn hash_files(lists: &[Vec<PathBuf>]) -> Result<Vec<Vec<Hashed>>, IngestError> {
+    lists
+        .iter()
+        .map(|files| {
+            files
+                .iter()
+                .map(|f| {
+                    let (size, sha256) = sha256_file(f).map_err(io_err(f))?;
+                    Ok(Hashed {
+                        path: f.clone(),
+                        size,
+                        sha256,
+                    })
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn file_name(f: &Path) -> String {
+    f.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// The drive's `inputs_hash`: the tool's version, the config and every input's sha256.
+fn drive_inputs_hash(config: &serde_json::Value, sources: &[Source]) -> String {
+    let mut h = Sha256Hex::new();
+    h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(config.to_string().as_bytes());
+    for s in sources {
+        for f in &s.files {
+            h.update(f.sha256.as_bytes());
+        }
+    }
+    h.finish()
+}
+
+fn write_manifest(dir: &Path, manifest: &DriveManifest) -> Result<(), IngestError> {
+    let json = serde_json::to_vec_pretty(manifest).expect("manifest serialises");
+    let mpath = dir.join("drive.json");
+    std::fs::write(&mpath, [json.as_slice(), b"\n"].concat()).map_err(io_err(&mpath))
 }
 
 /// The identity of a file: device and inode where the platform has them, else its
@@ -332,98 +469,73 @@ fn duplicate_message(a: &Path, b: &Path, file: &Path) -> String {
     )
 }
 
-fn ingest_into(
+/// Reads every input into the staged store at `tmp` and writes a `drive.json` whose inputs'
+/// sha256s are still empty (sizes are the files' sizes now; [`Pending::finish`] checks them
+/// against what was hashed).
+fn read_into(
     req: &IngestRequest<'_>,
     readers: &mut [Box<dyn LogReader>],
+    drive_files: &payloads::DriveFiles,
     tmp: &Path,
     bar: &ProgressBar,
 ) -> Result<DriveManifest, IngestError> {
     let cfg = req.config;
-    // Hash the inputs on the other core while this one parses them.
-    let drive_files =
-        payloads::DriveFiles::new(readers.iter().map(|r| source_files(r.as_ref())).collect());
-    let file_lists = drive_files.lists();
-    std::thread::scope(|scope| {
-        let hasher = scope.spawn(|| -> Result<Vec<Vec<SourceFile>>, IngestError> {
-            file_lists
-                .iter()
-                .map(|files| {
-                    files
-                        .iter()
-                        .map(|f| {
-                            let (size, sha256) = sha256_file(f).map_err(io_err(f))?;
-                            Ok(SourceFile {
-                                name: f
-                                    .file_name()
-                                    .map(|n| n.to_string_lossy().into_owned())
-                                    .unwrap_or_default(),
-                                size,
-                                sha256,
-                                location: None,
-                            })
-                        })
-                        .collect()
+    let (plans, skipped_topics, mut sources, mut problems) =
+        read_all(req, readers, drive_files, tmp, bar)?;
+    for (s, list) in sources.iter_mut().zip(drive_files.lists()) {
+        s.files = list
+            .iter()
+            .map(|f| {
+                let size = std::fs::metadata(f).map_err(io_err(f))?.len();
+                Ok(SourceFile {
+                    name: file_name(f),
+                    size,
+                    sha256: String::new(),
+                    location: None,
                 })
-                .collect()
-        });
-        let (plans, skipped_topics, mut sources, mut problems) =
-            read_all(req, readers, &drive_files, tmp, bar)?;
-        let files = hasher.join().expect("hash thread")?;
-        for (s, f) in sources.iter_mut().zip(files) {
-            s.files = f;
-        }
+            })
+            .collect::<Result<_, IngestError>>()?;
+    }
 
-        let mut streams = BTreeMap::new();
-        let mut lossy = sources.iter().any(|s| !s.damage.is_empty());
-        let mut referenced = BTreeSet::new();
-        for p in plans {
-            let (name, stream, refs) = finish_stream(p, cfg, &mut problems)?;
-            if stream.decode_errors > 0 {
-                lossy = true;
-            }
-            streams.insert(name, stream);
-            referenced.extend(refs);
+    let mut streams = BTreeMap::new();
+    let mut lossy = sources.iter().any(|s| !s.damage.is_empty());
+    let mut referenced = BTreeSet::new();
+    for p in plans {
+        let (name, stream, refs) = finish_stream(p, cfg, &mut problems)?;
+        if stream.decode_errors > 0 {
+            lossy = true;
         }
-        payloads::locate(&mut sources, &drive_files, &referenced, req.out)
-            .map_err(io_err(req.out))?;
-        for s in &sources {
-            for d in &s.damage {
-                problems.push(format!("{}: at byte {}: {}", d.file, d.offset, d.what));
-            }
+        streams.insert(name, stream);
+        referenced.extend(refs);
+    }
+    payloads::locate(&mut sources, drive_files, &referenced, req.out).map_err(io_err(req.out))?;
+    for s in &sources {
+        for d in &s.damage {
+            problems.push(format!("{}: at byte {}: {}", d.file, d.offset, d.what));
         }
-        let config = serde_json::to_value(cfg).expect("config serialises");
-        let mut h = Sha256Hex::new();
-        h.update(env!("CARGO_PKG_VERSION").as_bytes());
-        h.update(config.to_string().as_bytes());
-        for s in &sources {
-            for f in &s.files {
-                h.update(f.sha256.as_bytes());
-            }
-        }
-        let manifest = DriveManifest {
-            schema: DRIVE_SCHEMA.into(),
-            tool: Tool {
-                name: "ugvdata".into(),
-                version: env!("CARGO_PKG_VERSION").into(),
-            },
-            inputs_hash: h.finish(),
-            config,
-            sources,
-            payloads: if req.copy_payloads {
-                Payloads::Copied
-            } else {
-                Payloads::Referenced
-            },
-            streams,
-            skipped_topics,
-            lossy,
-            problems,
-        };
-        let json = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
-        let mpath = tmp.join("drive.json");
-        std::fs::write(&mpath, [json.as_slice(), b"\n"].concat()).map_err(io_err(&mpath))?;
-        Ok(manifest)
-    })
+    }
+    let config = serde_json::to_value(cfg).expect("config serialises");
+    let manifest = DriveManifest {
+        schema: DRIVE_SCHEMA.into(),
+        tool: Tool {
+            name: "ugvdata".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+        },
+        inputs_hash: String::new(),
+        config,
+        sources,
+        payloads: if req.copy_payloads {
+            Payloads::Copied
+        } else {
+            Payloads::Referenced
+        },
+        streams,
+        skipped_topics,
+        lossy,
+        problems,
+    };
+    write_manifest(tmp, &manifest)?;
+    Ok(manifest)
 }
 
 type ReadAll = (Vec<Plan>, Vec<SkippedTopic>, Vec<Source>, Vec<String>);
