@@ -128,12 +128,27 @@ pub const READ_STEP: usize = 64 << 10;
 /// (size, hex sha256) of a file, streamed in [`READ_STEP`] reads (memory stays flat however
 /// large the file: the page cache holds the file, not this process).
 pub fn sha256_file(path: &Path) -> std::io::Result<(u64, String)> {
+    sha256_file_unless(path, &std::sync::atomic::AtomicBool::new(false))
+}
+
+/// [`sha256_file`], giving up with `ErrorKind::Interrupted` once `stop` is set (a run that
+/// failed elsewhere need not finish hashing a 40 GB log).
+pub fn sha256_file_unless(
+    path: &Path,
+    stop: &std::sync::atomic::AtomicBool,
+) -> std::io::Result<(u64, String)> {
     let mut f = std::fs::File::open(path)?;
     advise_sequential(&f);
     let mut h = Sha256::new();
     let mut buf = vec![0u8; READ_STEP];
     let mut size = 0u64;
     loop {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::Interrupted,
+                "hashing stopped",
+            ));
+        }
         let n = match f.read(&mut buf) {
             Ok(0) => break,
             Ok(n) => n,
@@ -181,6 +196,10 @@ mod tests {
             super::sha256_file(&p).unwrap(),
             (big.len() as u64, super::sha256_hex(&big))
         );
+        // Stopped: an error, not the hash of what was read so far.
+        let stop = std::sync::atomic::AtomicBool::new(true);
+        let e = super::sha256_file_unless(&p, &stop).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::Interrupted);
         // FIPS 180-2's two-block message, fed in uneven pieces through the writer.
         use std::io::Write;
         let (mut w, handle) = super::HashingWriter::new(Vec::new());

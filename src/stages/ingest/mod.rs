@@ -19,7 +19,7 @@ use ugv_formats::msg::{decode_typed, TypedKind};
 use ugv_formats::{Connection, Filter, Format, LogReader};
 
 use crate::config::{Clock, IngestConfig, Role};
-use crate::hash::{sha256_file, Sha256Hex};
+use crate::hash::{sha256_file_unless, Sha256Hex};
 use crate::output::{OutputError, OutputKind, Staging};
 use crate::store::blob::{BlobError, BlobWriter};
 use crate::store::manifest::*;
@@ -239,17 +239,49 @@ pub fn begin(req: &IngestRequest<'_>, bar: &ProgressBar) -> Result<Pending, Inge
         payloads::DriveFiles::new(readers.iter().map(|r| source_files(r.as_ref())).collect());
     // Hash the inputs on another core while this one parses them.
     let lists = drive_files.lists().to_vec();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop_hash = stop.clone();
     let hasher = std::thread::Builder::new()
         .name("ingest-sha256".into())
-        .spawn(move || hash_files(&lists))
+        .spawn(move || hash_files(&lists, &stop_hash))
         .map_err(io_err(&tmp))?;
+    let hashing = Hashing {
+        thread: Some(hasher),
+        stop,
+    };
     let manifest = read_into(req, &mut readers, &drive_files, &tmp, bar)?;
     Ok(Pending {
         staging,
         manifest: Some(manifest),
-        hasher: Some(hasher),
+        hashing,
         out: req.out.to_path_buf(),
     })
+}
+
+/// The hash thread; stopped when dropped before it is joined (an ingest that failed, or a
+/// pending store dropped unpublished).
+struct Hashing {
+    thread: Option<std::thread::JoinHandle<Result<Vec<Vec<Hashed>>, IngestError>>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Hashing {
+    fn join(mut self) -> Result<Vec<Vec<Hashed>>, IngestError> {
+        self.thread
+            .take()
+            .expect("joined once")
+            .join()
+            .expect("hash thread")
+    }
+}
+
+impl Drop for Hashing {
+    fn drop(&mut self) {
+        if let Some(t) = self.thread.take() {
+            self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            let _ = t.join();
+        }
+    }
 }
 
 /// A drive store whose tables and blobs are written, waiting for its inputs' sha256s.
@@ -258,7 +290,7 @@ pub struct Pending {
     /// The manifest with every input's sha256 still empty (written so as `drive.json`);
     /// taken by `finish`.
     manifest: Option<DriveManifest>,
-    hasher: Option<std::thread::JoinHandle<Result<Vec<Vec<Hashed>>, IngestError>>>,
+    hashing: Hashing,
     out: PathBuf,
 }
 
@@ -275,12 +307,7 @@ impl Pending {
 
     /// Waits for the hashes, writes the final `drive.json` and publishes the store.
     pub fn finish(mut self) -> Result<IngestOutcome, IngestError> {
-        let hashed = self
-            .hasher
-            .take()
-            .expect("a pending ingest is finished once")
-            .join()
-            .expect("hash thread")?;
+        let hashed = self.hashing.join()?;
         let mut manifest = self
             .manifest
             .take()
@@ -319,14 +346,17 @@ struct Hashed {
 }
 
 /// (size, sha256) of every input file, per source.
-fn hash_files(lists: &[Vec<PathBuf>]) -> Result<Vec<Vec<Hashed>>, IngestError> {
+fn hash_files(
+    lists: &[Vec<PathBuf>],
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Vec<Vec<Hashed>>, IngestError> {
     lists
         .iter()
         .map(|files| {
             files
                 .iter()
                 .map(|f| {
-                    let (size, sha256) = sha256_file(f).map_err(io_err(f))?;
+                    let (size, sha256) = sha256_file_unless(f, stop).map_err(io_err(f))?;
                     Ok(Hashed {
                         path: f.clone(),
                         size,
