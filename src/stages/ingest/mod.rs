@@ -300,11 +300,6 @@ impl Pending {
         self.staging.dir()
     }
 
-    /// The directory it is published to.
-    pub fn out(&self) -> &Path {
-        &self.out
-    }
-
     /// Waits for the hashes, writes the final `drive.json` and publishes the store.
     pub fn finish(mut self) -> Result<IngestOutcome, IngestError> {
         let hashed = self.hashing.join()?;
@@ -314,7 +309,6 @@ impl Pending {
             .expect("a pending ingest is finished once");
         for (s, files) in manifest.sources.iter_mut().zip(hashed) {
             for (f, h) in s.files.iter_mut().zip(files) {
-                let h: Hashed = h;
                 if h.size != f.size {
                     // The file grew or shrank while it was read: what the tables hold and
                     // what the hash covers would be two different files.
