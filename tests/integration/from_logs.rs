@@ -3,29 +3,9 @@
 //! outputs must be the bytes `ingest` then `build-dataset` write, and a run that fails must
 //! leave neither behind.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::util::*;
-
-/// Simulates a 4 s corridor drive (bag + pcap) into `dir`.
-fn simulate(dir: &Path, seed: &str) -> (PathBuf, PathBuf) {
-    ugv![
-        "simulate",
-        "--world",
-        "corridor",
-        "--seconds",
-        "4",
-        "--seed",
-        seed,
-        "--camera-subsample",
-        "4",
-        "--lidar-pcap",
-        "--out",
-        dir,
-    ]
-    .ok();
-    (dir.join("drive.bag"), dir.join("velodyne.pcap"))
-}
 
 /// `build-dataset --ingest` of `logs` into `store`, with `more` as further --drives.
 fn one_run(logs: &[&Path], store: &str, more: &[&Path], out: &Path) -> Cmd {
@@ -50,7 +30,7 @@ fn one_run(logs: &[&Path], store: &str, more: &[&Path], out: &Path) -> Cmd {
 #[test]
 fn one_run_writes_the_bytes_of_ingest_then_build_dataset() {
     let d = Dir::new();
-    let (bag, pcap) = simulate(&d.join("logs"), "41");
+    let (bag, pcap) = corridor_logs(&d.join("logs"), "41");
     let other = corridor_store(d.path(), "other", "3", "42");
     // Two commands, into a/ ...
     ugv![
@@ -132,7 +112,7 @@ fn one_run_writes_the_bytes_of_ingest_then_build_dataset() {
 #[test]
 fn a_failed_build_leaves_neither_the_store_nor_the_dataset() {
     let d = Dir::new();
-    let (bag, _) = simulate(&d.join("logs"), "43");
+    let (bag, _) = corridor_logs(&d.join("logs"), "43");
     d.mkdir("out");
     let store = d.join("out/drive");
     // The steering recipe takes no labels file: the ingest has begun when the build finds
@@ -163,7 +143,7 @@ fn a_failed_build_leaves_neither_the_store_nor_the_dataset() {
 #[test]
 fn one_run_refuses_to_replace_what_is_not_its_own() {
     let d = Dir::new();
-    let (bag, _) = simulate(&d.join("logs"), "44");
+    let (bag, _) = corridor_logs(&d.join("logs"), "44");
     // A directory of the user's where the store would go: refused, with --force too.
     let mine = d.mkdir("out/drive");
     std::fs::write(mine.join("notes.txt"), "mine").unwrap();
@@ -205,7 +185,7 @@ fn one_run_refuses_to_replace_what_is_not_its_own() {
 #[test]
 fn one_run_on_a_truncated_log_keeps_what_is_intact_and_exits_3() {
     let d = Dir::new();
-    let (bag, _) = simulate(&d.join("logs"), "45");
+    let (bag, _) = corridor_logs(&d.join("logs"), "45");
     let bytes = std::fs::read(&bag).unwrap();
     let cut = d.write("cut/drive.bag", &bytes[..bytes.len() * 3 / 4]);
     let store = d.join("out/drive");

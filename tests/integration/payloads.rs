@@ -6,24 +6,9 @@ use std::path::{Path, PathBuf};
 
 use crate::util::*;
 
-/// Simulates a 4 s corridor drive (bag + pcap) into `dir`; returns the bag and the pcap.
+/// The 4 s corridor drive (bag + pcap) these tests share.
 fn simulate(dir: &Path) -> (PathBuf, PathBuf) {
-    ugv![
-        "simulate",
-        "--world",
-        "corridor",
-        "--seconds",
-        "4",
-        "--seed",
-        "77",
-        "--camera-subsample",
-        "4",
-        "--lidar-pcap",
-        "--out",
-        dir,
-    ]
-    .ok();
-    (dir.join("drive.bag"), dir.join("velodyne.pcap"))
+    corridor_logs(dir, "77")
 }
 
 fn ingest(inputs: &[&Path], out: &Path, copy: bool) -> serde_json::Value {

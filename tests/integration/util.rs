@@ -289,6 +289,27 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// Simulates a 4 s corridor drive with its LiDAR also in a pcap (camera at 1/4 resolution)
+/// into `dir`; returns the bag and the pcap.
+pub fn corridor_logs(dir: &Path, seed: &str) -> (PathBuf, PathBuf) {
+    ugv![
+        "simulate",
+        "--world",
+        "corridor",
+        "--seconds",
+        "4",
+        "--seed",
+        seed,
+        "--camera-subsample",
+        "4",
+        "--lidar-pcap",
+        "--out",
+        dir,
+    ]
+    .ok();
+    (dir.join("drive.bag"), dir.join("velodyne.pcap"))
+}
+
 /// The shipped corridor recipe.
 pub fn corridor_recipe() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/corridor-steering.toml")
