@@ -333,33 +333,90 @@ impl Pending {
 }
 
 /// An input file as hashed.
+#[derive(Debug)]
 struct Hashed {
     path: PathBuf,
     size: u64,
     sha256: String,
 }
 
-/// (size, sha256) of every input file, per source.
+/// Threads hashing a drive's files at most (a rosbag2 drive split into many files hashes in
+/// parallel; one file is one SHA-256 stream, which no number of threads shortens).
+const HASH_THREADS: usize = 4;
+
+/// (size, sha256) of every input file, per source: the files are taken in order by up to
+/// [`HASH_THREADS`] threads; the first error in file order is reported, and stops the others.
 fn hash_files(
     lists: &[Vec<PathBuf>],
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Vec<Vec<Hashed>>, IngestError> {
-    lists
-        .iter()
-        .map(|files| {
-            files
-                .iter()
-                .map(|f| {
-                    let (size, sha256) = sha256_file_unless(f, stop).map_err(io_err(f))?;
-                    Ok(Hashed {
-                        path: f.clone(),
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let files: Vec<&PathBuf> = lists.iter().flatten().collect();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, HASH_THREADS)
+        .min(files.len().max(1));
+    let next = AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<Hashed, IngestError>>>> =
+        files.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(f) = files.get(i) else { break };
+                let r = sha256_file_unless(f, stop)
+                    .map_err(io_err(f))
+                    .map(|(size, sha256)| Hashed {
+                        path: f.to_path_buf(),
                         size,
                         sha256,
+                    });
+                if r.is_err() {
+                    stop.store(true, Ordering::Relaxed);
+                }
+                *results[i].lock().expect("hash result") = Some(r);
+            });
+        }
+    });
+    let done: Vec<Option<Result<Hashed, IngestError>>> = results
+        .into_iter()
+        .map(|m| m.into_inner().expect("hash result"))
+        .collect();
+    let stopped = |e: &IngestError| matches!(e, IngestError::Io { source, .. } if source.kind() == std::io::ErrorKind::Interrupted);
+    // The failure that stopped the others is the one reported (the first in file order).
+    if let Some(i) = done
+        .iter()
+        .position(|r| matches!(r, Some(Err(e)) if !stopped(e)))
+    {
+        return Err(done
+            .into_iter()
+            .nth(i)
+            .flatten()
+            .expect("an error")
+            .unwrap_err());
+    }
+    let mut done = done.into_iter();
+    let mut out = Vec::with_capacity(lists.len());
+    for l in lists {
+        let mut v = Vec::with_capacity(l.len());
+        for f in l {
+            match done.next().flatten() {
+                Some(r) => v.push(r?),
+                // Not reached: stopped from outside before its turn.
+                None => {
+                    return Err(IngestError::Io {
+                        path: f.clone(),
+                        source: std::io::Error::new(
+                            std::io::ErrorKind::Interrupted,
+                            "hashing stopped",
+                        ),
                     })
-                })
-                .collect()
-        })
-        .collect()
+                }
+            }
+        }
+        out.push(v);
+    }
+    Ok(out)
 }
 
 fn file_name(f: &Path) -> String {
@@ -983,4 +1040,53 @@ fn source_files(r: &dyn LogReader) -> Vec<PathBuf> {
         }
     }
     files
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn files(d: &Path, sizes: &[usize]) -> Vec<PathBuf> {
+        sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| {
+                let p = d.join(format!("f{i}.bag"));
+                let bytes: Vec<u8> = (0..n).map(|k| (k * 13 + i) as u8).collect();
+                std::fs::write(&p, bytes).unwrap();
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn files_hashed_in_parallel_come_back_in_order_with_their_own_hashes() {
+        let d = tempfile::tempdir().unwrap();
+        let f = files(d.path(), &[300_000, 5, 0, 1 << 20, 70_000, 9]);
+        let lists = vec![f[..2].to_vec(), vec![], f[2..].to_vec()];
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let got = hash_files(&lists, &stop).unwrap();
+        assert_eq!(got.len(), 3);
+        for (list, hashed) in lists.iter().zip(&got) {
+            assert_eq!(list.len(), hashed.len());
+            for (p, h) in list.iter().zip(hashed) {
+                let (size, sha) = crate::hash::sha256_file(p).unwrap();
+                assert_eq!((&h.path, h.size, &h.sha256), (p, size, &sha));
+            }
+        }
+    }
+
+    #[test]
+    fn a_missing_file_is_the_error_reported_not_the_files_it_stopped() {
+        let d = tempfile::tempdir().unwrap();
+        let mut f = files(d.path(), &[1 << 20, 1 << 20, 1 << 20]);
+        f.insert(1, d.path().join("gone.bag"));
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let e = hash_files(&[f], &stop).unwrap_err().to_string();
+        assert!(e.contains("gone.bag"), "{e}");
+        // Stopped from outside: an error, never a partial list.
+        let stop = std::sync::atomic::AtomicBool::new(true);
+        let f = files(d.path(), &[10, 20]);
+        assert!(hash_files(&[f], &stop).is_err());
+    }
 }
