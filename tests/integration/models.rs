@@ -53,6 +53,25 @@ fn held_out_dataset(d: &Dir, seconds: &str, seed: &str) -> PathBuf {
     eval_dataset(d, &store, &format!("ds-{seed}"))
 }
 
+/// `evaluate-steering` of the shipped `models` straight from a drive store (the samples built
+/// beside `out`, every scan).
+fn steering_from_store(store: &Path, out: &Path, models: &[&str]) -> Cmd {
+    let mut c = ugv![
+        "evaluate-steering",
+        "--pipeline",
+        corridor_recipe(),
+        "--drives",
+        store,
+        "--out",
+        out,
+        "--model"
+    ];
+    for m in models {
+        c = c.arg(model(m));
+    }
+    c
+}
+
 fn steering_report(d: &Dir, ds: &Path, out: &str, threads: &str) -> (PathBuf, serde_json::Value) {
     steering_report_with(d, ds, out, threads, &[])
 }
@@ -272,20 +291,7 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
     let (rep, _) = steering_report(&d, &ds, "rep", "2");
     // The drive-store form makes the same samples (every scan) and gives the same predictions,
     // leaving nothing of its own beside the report.
-    let mut c = ugv![
-        "evaluate-steering",
-        "--pipeline",
-        corridor_recipe(),
-        "--drives",
-        &store,
-        "--out",
-        d.join("rep-p"),
-        "--model"
-    ];
-    for m in STEERING {
-        c = c.arg(model(m));
-    }
-    c.ok();
+    steering_from_store(&store, &d.join("rep-p"), &STEERING).ok();
     assert_eq!(
         std::fs::read(rep.join("predictions.parquet")).unwrap(),
         std::fs::read(d.join("rep-p/predictions.parquet")).unwrap()
@@ -298,19 +304,9 @@ fn tract_matches_onnxruntime_on_every_shipped_model() {
     // A directory of the user's where the samples would go is refused, and kept.
     let theirs = d.mkdir(".rep-q.steering-samples");
     std::fs::write(theirs.join("mine.txt"), "keep").unwrap();
-    let e = ugv![
-        "evaluate-steering",
-        "--pipeline",
-        corridor_recipe(),
-        "--drives",
-        &store,
-        "--out",
-        d.join("rep-q"),
-        "--model",
-        model("netgated.onnx")
-    ]
-    .code(1)
-    .stderr;
+    let e = steering_from_store(&store, &d.join("rep-q"), &["netgated.onnx"])
+        .code(1)
+        .stderr;
     assert!(e.contains("is not replaced"), "{e}");
     assert_eq!(
         std::fs::read_to_string(theirs.join("mine.txt")).unwrap(),
